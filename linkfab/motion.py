@@ -7,7 +7,8 @@ is over the plan's steps (one per joint). The derivative of each rule sits besid
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -33,7 +34,8 @@ class Motion:
         valid: whether every triangle closes at each sample, shape B + (n,).
         margin: smallest 1 − |t| over the non-rigid triangle rules, shape B + (n,)
             (1.0 where there is none; NaN where the sample is invalid).
-        triangle_margins: 1 − |t| for each non-rigid triangle, shape B + (n, T).
+        triangle_margins: 1 − |t| for each non-rigid triangle, shape B + (n, T)
+            (computed on first access).
         triangle_joints: the T joints placed by those triangles, in plan order.
         jacobian: ∂x_k/∂x̄_m, shape B + (n, J, 2, J, 2) (numerator layout), or None.
     """
@@ -43,9 +45,16 @@ class Motion:
     joint_names: tuple[str, ...]
     valid: np.ndarray
     margin: np.ndarray
-    triangle_margins: np.ndarray
     triangle_joints: tuple[str, ...]
     jacobian: np.ndarray | None = None
+    t2: np.ndarray = field(default=None, repr=False)  # t² of each triangle, B + (T, n)
+
+    @cached_property
+    def triangle_margins(self) -> np.ndarray:
+        tm = np.subtract(1.0, np.sqrt(self.t2))
+        if not self.valid.all():  # margins mean nothing where the linkage cannot be placed
+            tm[np.broadcast_to(~self.valid[..., None, :], tm.shape)] = np.nan
+        return _last_to(tm, 2)
 
     def joint(self, name: str) -> np.ndarray:
         """Trajectory of joint `name`, shape B + (n, 2)."""
@@ -125,17 +134,22 @@ def simulate(
     n = phi.shape[0]
     out = _Out(xbar.shape[:-2], n, J, len(pl.triangles), derivatives)
     consts = _step_constants(linkage, pl, xbar, initial is None)
-    rots = [_rotation(m, phi, uniform) for m in linkage.motors]
+    # per motor step, x_k − x_j = (x̄_k − x̄_j)·e^{iθ} (complex, B + (n,)); the bare e^{iθ}
+    # of each motor only for the Jacobian
+    turned = {n: _rotation(linkage.motors[s.motor], phi, uniform, consts[n]["d"])
+              for n, s in enumerate(pl.steps) if s.rule == "motor"}
+    rots = [_rotation(m, phi, uniform) for m in linkage.motors] if derivatives else None
     if derivatives:  # blocks of the sparse Jacobian: 4·(ancestors)·m entries per joint
         widest = max(_width(c.cols) for c in _jac_layout(pl).values())
         chunk = max(256, _JAC_BUDGET // (4 * widest))
     else:
         chunk = _CHUNK
+    chunk = -(-n // -(-n // chunk))  # blocks of equal size, none larger than chunk
     blocks = [slice(s0, min(n, s0 + chunk)) for s0 in range(0, n, chunk)]
 
     with np.errstate(invalid="ignore", divide="ignore"):
         for sl in blocks:
-            _evaluate(pl, consts, rots, sl, out)
+            _evaluate(pl, consts, turned, rots, sl, out)
     if pl.redundant:
         _check_redundant(linkage, pl, xbar, out, strict)
     return out.motion(linkage, pl, phi, strict, consts[-1])
@@ -147,8 +161,7 @@ def _check_redundant(lk: Linkage, pl: Plan, xbar: np.ndarray, out: _Out, strict:
     names = lk.joint_names
     tol = 1e-7 * max(1.0, float(np.abs(xbar).max()))
     for comp, a, b in pl.redundant:
-        d = np.hypot(out.pos[..., a, 0, :] - out.pos[..., b, 0, :],
-                     out.pos[..., a, 1, :] - out.pos[..., b, 1, :])
+        d = np.abs(out.pos[..., a, :] - out.pos[..., b, :])
         d0 = np.hypot(*(xbar[..., a, :] - xbar[..., b, :]).T)
         err = np.abs(d - np.asarray(d0).T[..., None])
         bad = err > tol  # NaN (already invalid) compares False
@@ -167,8 +180,9 @@ def _check_redundant(lk: Linkage, pl: Plan, xbar: np.ndarray, out: _Out, strict:
 
 
 # Samples per block: blocks keep the temporaries in cache (a loop over blocks of
-# thousands of samples, not over samples).
-_CHUNK = 8192
+# thousands of samples, not over samples); larger blocks spill from L2, smaller ones pay
+# numpy's per-call overhead more often (16384 was fastest on Jansen at n = 100 000).
+_CHUNK = 16384
 _JAC_BUDGET = 1 << 17  # Jacobian entries per block
 
 
@@ -177,9 +191,10 @@ class _Out:
 
     def __init__(self, batch: tuple, n: int, J: int, T: int, deriv: bool):
         self.batch, self.n, self.J = batch, n, J
-        # Sample axis last in storage (contiguous writes per joint); the Motion gets views
-        # with the documented axis order.
-        self.pos = np.empty(batch + (J, 2, n))
+        # Positions as complex x + iy, sample axis last in storage: each joint's path is
+        # one contiguous block (n, 2) of floats; the Motion gets a view with the
+        # documented axis order.
+        self.pos = np.empty(batch + (J, n), dtype=complex)
         self.tm = np.empty(batch + (T, n))
         self.fail: np.ndarray | None = None  # joint index that failed, made at the first lock
         self.jac = np.zeros(batch + (J, 2, J, 2, n)) if deriv else None  # sparse: zeros
@@ -190,20 +205,19 @@ class _Out:
         f = self.fail[..., sl]
         f[np.broadcast_to(bad, f.shape) & (f < 0)] = k
 
-    def motion(self, lk: Linkage, pl: Plan, phi: np.ndarray, strict: bool, inv_a) -> Motion:
+    def motion(self, lk: Linkage, pl: Plan, phi: np.ndarray, strict: bool, inv_a2) -> Motion:
         names = lk.joint_names
         valid = np.ones(self.batch + (self.n,), bool) if self.fail is None else self.fail < 0
-        if self.tm.shape[-2]:
-            np.sqrt(self.tm, out=self.tm)  # |t|·l̄_ik
-            self.tm *= inv_a
-            np.subtract(1.0, self.tm, out=self.tm)
-            margin = np.minimum.reduce(self.tm, axis=-2)
+        if self.tm.shape[-2]:  # p² → t² = p²/l̄_ik²; margin = 1 − max |t|, one sqrt
+            self.tm *= inv_a2
+            margin = np.maximum.reduce(self.tm, axis=-2)
+            np.sqrt(margin, out=margin)
+            np.subtract(1.0, margin, out=margin)
         else:
             margin = np.ones(self.batch + (self.n,))
         complete = self.fail is None or bool(valid.all())
         if not complete:  # margins mean nothing where the linkage cannot be placed
             margin[~valid] = np.nan
-            self.tm[...] = np.where(valid[..., None, :], self.tm, np.nan)
         if strict and not complete:
             bad = np.argwhere(~valid)[0]
             b, i = tuple(int(v) for v in bad[:-1]), int(bad[-1])
@@ -218,14 +232,15 @@ class _Out:
                 joint=failed,
             )
         return Motion(
-            positions=_last_to(self.pos, 3),
+            positions=_last_to(self.pos.view(float).reshape(self.batch + (self.J, self.n, 2))
+                               .swapaxes(-1, -2), 3),
             angles=np.broadcast_to(phi, self.batch + (self.n,)).copy() if self.batch else phi,
             joint_names=names,
             valid=valid,
             margin=margin,
-            triangle_margins=_last_to(self.tm, 2),
             triangle_joints=tuple(names[s.joint] for s in pl.triangles),
             jacobian=None if self.jac is None else _last_to(self.jac, 5),
+            t2=self.tm,
         )
 
 
@@ -236,12 +251,14 @@ def _last_to(a: np.ndarray, k: int) -> np.ndarray:
     return a.transpose(axes)
 
 
-def _rotation(m, phi: np.ndarray, uniform: bool) -> np.ndarray:
-    """e^{iθ} of a motor's angle θ = λ(speed·φ_i + phase), complex, shape (n,).
+def _rotation(m, phi: np.ndarray, uniform: bool, scale=1.0) -> np.ndarray:
+    """scale·e^{iθ} of a motor's angle θ = λ(speed·φ_i + phase), complex, shape
+    B + (n,) for a `scale` of shape B + (1,) (a complex constant, or 1).
 
     A uniform profile is built as e^{i(a+b)} = e^{ia}·e^{ib} from two tables of about √n
     entries (two correctly rounded factors: error of a few ulp, exact at φ = 0), which is
-    an order of magnitude cheaper than n calls of cos and sin."""
+    an order of magnitude cheaper than n calls of cos and sin; the scale goes into the
+    smaller table."""
     phase = np.radians(m.phase)
     n = phi.shape[0]
     if not uniform or n < 1024:
@@ -249,12 +266,12 @@ def _rotation(m, phi: np.ndarray, uniform: bool) -> np.ndarray:
         z = np.empty(n, dtype=complex)
         np.cos(th, out=z.real)
         np.sin(th, out=z.imag)
-        return z
+        return z if isinstance(scale, float) else z * scale
     step = m.sign * m.speed * 2.0 * np.pi / n
     q = int(np.ceil(np.sqrt(n)))
     lo = np.exp(1j * step * np.arange(q))
-    hi = np.exp(1j * (step * q * np.arange(-(-n // q)) + m.sign * phase))
-    return (hi[:, None] * lo[None, :]).reshape(-1)[:n]
+    hi = np.exp(1j * (step * q * np.arange(-(-n // q)) + m.sign * phase)) * scale
+    return (hi[..., :, None] * lo).reshape(hi.shape[:-1] + (-1,))[..., :n]
 
 
 @dataclass(frozen=True)
@@ -317,8 +334,8 @@ def _step_constants(lk: Linkage, pl: Plan, xbar: np.ndarray, own: bool) -> list[
     if own and "_consts" in lk.__dict__:
         return lk.__dict__["_consts"]
     consts = [_constants(s, xbar) for s in pl.steps]
-    tri = [c["inv_a"] for s, c in zip(pl.steps, consts) if s.rule == "triangle" and not s.rigid]
-    # 1/l̄_ik of every non-rigid triangle, B + (T, 1): the margins are finished in one pass
+    tri = [c["inv_a"] ** 2 for s, c in zip(pl.steps, consts) if s.rule == "triangle" and not s.rigid]
+    # 1/l̄_ik² of every non-rigid triangle, B + (T, 1): the margins are finished in one pass
     consts.append(np.stack(tri, -2) if tri else None)
     if own:
         object.__setattr__(lk, "_consts", consts)
@@ -332,17 +349,17 @@ def _constants(s: Step, xbar: np.ndarray) -> dict:
 
     k = s.joint
     if s.rule == "fixed":
-        return {"xy": xbar[..., k, :, None]}  # B + (2, 1)
+        return {"z": col(k, 0) + 1j * col(k, 1)}
     if s.rule == "motor":
         (j,) = s.sources
-        return {"xj": col(j, 0), "yj": col(j, 1),
+        return {"zj": col(j, 0) + 1j * col(j, 1),
                 "d": (col(k, 0) - col(j, 0)) + 1j * (col(k, 1) - col(j, 1))}
     i, j = s.sources
     ux, uy = col(k, 0) - col(i, 0), col(k, 1) - col(i, 1)
     if s.rigid:
         w = (col(j, 0) - col(i, 0)) + 1j * (col(j, 1) - col(i, 1))
         c = (ux + 1j * uy) / w
-        return {"cr": c.real, "ci": c.imag, "w": w, "c": c}
+        return {"cr": c.real, "ci": c.imag, "w": w, "c": c}  # B + (1,)
     vx, vy = col(k, 0) - col(j, 0), col(k, 1) - col(j, 1)
     a2, b2 = ux * ux + uy * uy, vx * vx + vy * vy  # l̄_ik², l̄_jk²
     a, b = np.sqrt(a2), np.sqrt(b2)
@@ -353,53 +370,75 @@ def _constants(s: Step, xbar: np.ndarray) -> dict:
             "vh": np.stack((vx / b, vy / b), -2)}  # B + (2, 1)
 
 
-def _evaluate(pl: Plan, consts: list, rots: list, sl: slice, out: _Out) -> None:
+def _evaluate(pl: Plan, consts: list, turned: dict, rots: list | None, sl: slice,
+              out: _Out) -> None:
     """Place every joint on the samples `sl`, in plan order (and their Jacobians).
 
-    Positions are written straight into the output (sample axis last, so every joint's
-    block is contiguous) and read back from there by later steps; temporaries live in a
-    small workspace reused by every step."""
-    ws = np.empty((6,) + out.batch + (sl.stop - sl.start,))
-    x: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    Positions are complex x + iy, written straight into the output (sample axis last, so
+    every joint's block is contiguous) and read back from there by later steps;
+    temporaries live in a small workspace reused by every step."""
+    m = sl.stop - sl.start
+    pairs = _shared_pairs(pl)
+    ws = np.empty((4,) + out.batch + (m,))
+    cws = np.empty((2,) + out.batch + (m,), dtype=complex)
+    npair = max(pairs.values(), default=(-1,))[0] + 1
+    pws = [(np.empty(out.batch + (m,), dtype=complex), np.empty((2,) + out.batch + (m,)))
+           for _ in range(npair)]
+    x: dict[int, np.ndarray] = {}
     jac: dict[int, np.ndarray] | None = {} if out.jac is not None else None
     lay = _jac_layout(pl) if jac is not None else None
     t = 0
-    for s, c in zip(pl.steps, consts):
+    for n, (s, c) in enumerate(zip(pl.steps, consts)):
         k = s.joint
-        X, Y = out.pos[..., k, 0, sl], out.pos[..., k, 1, sl]
+        Z = out.pos[..., k, sl]
         if s.rule == "fixed":
-            out.pos[..., k, :, sl] = c["xy"]
+            Z[...] = c["z"]
             if jac is not None:
                 jac[k] = _EYE
         elif s.rule == "motor":
-            rot = rots[s.motor][sl]
-            _motor(c, rot, X, Y)
+            np.add(turned[n][..., sl], c["zj"], out=Z)
             if jac is not None:
+                rot = rots[s.motor][sl]
                 jac[k] = _motor_jac(lay[k], rot.real, rot.imag)
         elif s.rigid:
-            _rigid(c, x[s.sources[0]], x[s.sources[1]], X, Y, ws)
+            _rigid(c, x[s.sources[0]], x[s.sources[1]], Z, cws[0])
             if jac is not None:
                 jac[k] = _rigid_jac(s, c, x, jac, out, lay[k])
         else:
-            bad = _cosines(c, x[s.sources[0]], x[s.sources[1]], X, Y, out.tm[..., t, sl], ws)
+            slot, fresh = pairs.get(n, (None, True))
+            d, (l2, inv) = (cws[0], ws[:2]) if slot is None else pws[slot]
+            bad, q = _cosines(c, x[s.sources[0]], x[s.sources[1]], Z,
+                              out.tm[..., t, sl], d, l2, inv, fresh, cws[1], ws[2], ws[3])
             t += 1
             if bad is not None:
                 out.lock(k, sl, bad)
             if jac is not None:
-                jac[k] = _cosines_jac(s, c, ws, jac, out, lay[k])
-        x[k] = (X, Y)
+                jac[k] = _cosines_jac(s, c, q, jac, out, lay[k])
+        x[k] = Z
         if jac is not None:
             out.jac[..., k, :, :, :, sl][..., :, lay[k].cols, :, :] = jac[k]
 
 
+def _shared_pairs(pl: Plan) -> dict[int, tuple[int, bool]]:
+    """Triangles placed from the same joints (i, j) share d = x_j − x_i, l² and 1/l²: the
+    first computes them into a buffer slot, the others read it. Maps step index to
+    (slot, first use); computed once per plan."""
+    cached = pl.__dict__.get("_pairs")
+    if cached is not None:
+        return cached
+    uses: dict[tuple[int, ...], list[int]] = {}
+    for n, s in enumerate(pl.steps):
+        if s.rule == "triangle" and not s.rigid:
+            uses.setdefault(s.sources, []).append(n)
+    shared = [steps for steps in uses.values() if len(steps) > 1]
+    out = {n: (slot, m == 0) for slot, steps in enumerate(shared) for m, n in enumerate(steps)}
+    object.__setattr__(pl, "_pairs", out)
+    return out
+
+
 # -- fixed and motor rules -------------------------------------------------------------
-
-
-def _motor(c: dict, rot: np.ndarray, X, Y) -> None:
-    """x_k = R(θ)(x̄_k − x̄_j) + x_j, i.e. e^{iθ}·(x̄_k − x̄_j) + x_j, written into X, Y."""
-    z = rot * c["d"]
-    np.add(z.real, c["xj"], out=X)
-    np.add(z.imag, c["yj"], out=Y)
+# (positions: Z = x̄_k, and Z = e^{iθ}·(x̄_k − x̄_j) + x̄_j from the turned table, in
+# `_evaluate`)
 
 
 _EYE = np.eye(2)[:, None, :, None]  # ∂x̄_k/∂x̄_k, compact block (2, 1, 2, 1)
@@ -419,26 +458,20 @@ def _motor_jac(lay: _Cols, cs: np.ndarray, sn: np.ndarray) -> np.ndarray:
 # -- triangle rule, evaluated as the rigid map of one plate ---------------------------
 
 
-def _rigid(c: dict, pi, pj, X, Y, ws) -> None:
+def _rigid(c: dict, zi, zj, Z, w) -> None:
     """x_k = x_i + c·(x_j − x_i) in complex arithmetic, c = (x̄_k − x̄_i)/(x̄_j − x̄_i): the
-    triangle rule with l_ij = l̄_ij, exact for collinear joints (no arccos at t = ±1)."""
-    zx, zy, tmp = ws[0], ws[1], ws[2]
-    np.subtract(pj[0], pi[0], out=zx)
-    np.subtract(pj[1], pi[1], out=zy)
-    np.multiply(zx, c["cr"], out=X)
-    X -= np.multiply(zy, c["ci"], out=tmp)
-    X += pi[0]
-    np.multiply(zx, c["ci"], out=Y)
-    Y += np.multiply(zy, c["cr"], out=tmp)
-    Y += pi[1]
+    triangle rule with l_ij = l̄_ij, exact for collinear joints (no arccos at t = ±1).
+    `w` is complex workspace."""
+    np.subtract(zj, zi, out=w)
+    np.multiply(w, c["c"], out=Z)
+    Z += zi
 
 
 def _rigid_jac(s: Step, c: dict, x: dict, jac: dict, out: _Out, lay: _Cols) -> np.ndarray:
     """∂x_k = J_i + M(c)(J_j − J_i) + M(z/w)(E_k − E_i) + M(−zc/w)(E_j − E_i), where
     z = x_j − x_i, w = x̄_j − x̄_i and M(q) is the 2×2 matrix of multiplication by q."""
     i, j = s.sources
-    (xi, yi), (xj, yj) = x[i], x[j]
-    z = (xj - xi) + 1j * (yj - yi)
+    z = x[j] - x[i]
     Jk = _linear(jac[i], jac[j], ((c["cr"], -c["ci"]), (c["ci"], c["cr"])), out, lay)
     mv = z / c["w"]
     Mv, Mw = _cmat(mv), _cmat(-mv * c["c"])  # B + (2, 2, m)
@@ -491,20 +524,22 @@ def _bc(v: np.ndarray) -> np.ndarray:
 # -- triangle rule (law of cosines) ----------------------------------------------------
 
 
-def _cosines(c: dict, pi, pj, X, Y, M, ws):
+def _cosines(c: dict, zi, zj, Z, M, d, l2, inv, fresh: bool, w, tmp, hl):
     """x_k = x_i + (p/l) d + λ (h/l) d⊥, d = x_j − x_i: the triangle rule R(λφ)·f·d with
-    f = l̄_ik/l_ij, t = cos φ = p/l̄_ik, p = (l² + l̄_ik² − l̄_jk²)/(2l), h = l̄_ik sin φ.
+    f = l̄_ik/l_ij, t = cos φ = p/l̄_ik, p = (l² + l̄_ik² − l̄_jk²)/(2l), h = l̄_ik sin φ;
+    in complex arithmetic x_k = x_i + d·(p/l + iλh/l).
 
-    Writes X, Y and p² = (t·l̄_ik)² into M (the margin 1 − |t| is finished for all
-    triangles at once in `_Out.motion`); leaves d, l², p/l and h/l in the workspace
-    (ws[0..3], ws[5]) for the Jacobian. Returns the samples where the triangle cannot
-    close (or None)."""
-    dx, dy, l2, pl, tmp, hl = ws
-    np.subtract(pj[0], pi[0], out=dx)
-    np.subtract(pj[1], pi[1], out=dy)
-    np.multiply(dx, dx, out=l2)
-    l2 += np.multiply(dy, dy, out=tmp)
-    inv = np.divide(1.0, l2, out=tmp)
+    Writes Z and p² = (t·l̄_ik)² into M (the margin 1 − |t| is finished for all
+    triangles at once in `_Out.motion`). d (complex), l² and 1/l² go to the arrays `d`,
+    `l2`, `inv` (computed there unless `fresh` is false: another triangle on the same
+    joints did); `w` (complex), `tmp` and `hl` are workspace. Returns the samples where
+    the triangle cannot close (or None), and (d, l², p/l, λh/l) for the Jacobian."""
+    if fresh:
+        np.subtract(zj, zi, out=d)
+        np.multiply(d.real, d.real, out=l2)
+        l2 += np.multiply(d.imag, d.imag, out=tmp)
+        np.divide(1.0, l2, out=inv)
+    pl, lhl = w.real, w.imag
     np.multiply(inv, c["K"], out=pl)
     pl += 0.5  # p / l
     np.multiply(inv, c["a2"], out=hl)
@@ -515,28 +550,15 @@ def _cosines(c: dict, pi, pj, X, Y, M, ws):
         bad = hl < np.divide(c["thr"], l2)
         hl[(hl < 0.0) & ~bad] = 0.0  # rounding at t = ±1, not a lock-up
         bad = bad if bad.any() else None
-    np.sqrt(hl, out=hl)  # h / l; NaN where the triangle cannot close
     lam = c["lam"]
-    if lam.size == 1:  # one design: λ = ±1 picks the formula (no multiplication)
-        sg = float(lam.flat[0])
-        lhl = hl
-    else:
-        sg, lhl = 1.0, hl * lam
-    np.multiply(pl, dx, out=X)
-    np.multiply(lhl, dy, out=tmp)
-    if sg > 0:
-        X -= tmp
-    else:
-        X += tmp
-    X += pi[0]
-    np.multiply(pl, dy, out=Y)
-    np.multiply(lhl, dx, out=tmp)
-    if sg > 0:
-        Y += tmp
-    else:
-        Y -= tmp
-    Y += pi[1]
-    return bad
+    np.sqrt(hl, out=lhl)  # h / l; NaN where the triangle cannot close
+    if lam.size > 1:
+        lhl *= lam
+    elif lam.flat[0] < 0:  # one design: λ = ±1 (a negation, not a multiplication)
+        np.negative(lhl, out=lhl)
+    np.multiply(d, w, out=Z)
+    Z += zi
+    return bad, (d, l2, pl, lhl)
 
 
 def _cosines_jac(s: Step, c: dict, q: list, jac: dict, out: _Out, lay: _Cols) -> np.ndarray:
@@ -546,9 +568,9 @@ def _cosines_jac(s: Step, c: dict, q: list, jac: dict, out: _Out, lay: _Cols) ->
     with p_l = ½ − (a² − b²)/(2l²), h_p = −p/h, a = l̄_ik, b = l̄_jk (see README).
     The 2×2 ∂x_k/∂d is expanded in the products of e's components (fewer array ops)."""
     i, j = s.sources
-    dx, dy, l2, pl, _, hl = q  # d, l², p/l and h/l from _cosines
+    d, l2, pl, lhl = q  # d, l², p/l and λh/l from _cosines
+    dx, dy = d.real, d.imag
     l = np.sqrt(l2)
-    lhl = hl * c["lam"]  # λ h / l
     inv_l = 1.0 / l
     ex, ey = dx * inv_l, dy * inv_l
     exx, exy, eyy = ex * ex, ex * ey, ey * ey
