@@ -139,9 +139,9 @@ def simulate(
     turned = {n: _rotation(linkage.motors[s.motor], phi, uniform, consts[n]["d"])
               for n, s in enumerate(pl.steps) if s.rule == "motor"}
     rots = [_rotation(m, phi, uniform) for m in linkage.motors] if derivatives else None
-    if derivatives:  # blocks of the sparse Jacobian: 4·(ancestors)·m entries per joint
+    if derivatives:  # Jacobian rows: 2·(column range)·m complex entries per joint
         widest = max(_width(c.cols) for c in _jac_layout(pl).values())
-        chunk = max(256, _JAC_BUDGET // (4 * widest))
+        chunk = max(256, _JAC_BUDGET // (2 * widest))
     else:
         chunk = _CHUNK
     chunk = -(-n // -(-n // chunk))  # blocks of equal size, none larger than chunk
@@ -183,7 +183,7 @@ def _check_redundant(lk: Linkage, pl: Plan, xbar: np.ndarray, out: _Out, strict:
 # thousands of samples, not over samples); larger blocks spill from L2, smaller ones pay
 # numpy's per-call overhead more often (16384 was fastest on Jansen at n = 100 000).
 _CHUNK = 16384
-_JAC_BUDGET = 1 << 17  # Jacobian entries per block
+_JAC_BUDGET = 1 << 16  # complex Jacobian entries per row and block
 
 
 class _Out:
@@ -197,7 +197,9 @@ class _Out:
         self.pos = np.empty(batch + (J, n), dtype=complex)
         self.tm = np.empty(batch + (T, n))
         self.fail: np.ndarray | None = None  # joint index that failed, made at the first lock
-        self.jac = np.zeros(batch + (J, 2, J, 2, n)) if deriv else None  # sparse: zeros
+        # ∂(x_k + i y_k)/∂x̄_{m,b} as complex B + (J, J, 2, n): zeros where m is not an
+        # ancestor of k (those pages are never written)
+        self.jac = np.zeros(batch + (J, J, 2, n), dtype=complex) if deriv else None
 
     def lock(self, k: int, sl: slice, bad: np.ndarray) -> None:
         if self.fail is None:
@@ -239,9 +241,18 @@ class _Out:
             valid=valid,
             margin=margin,
             triangle_joints=tuple(names[s.joint] for s in pl.triangles),
-            jacobian=None if self.jac is None else _last_to(self.jac, 5),
+            jacobian=None if self.jac is None else _jacobian_view(self.jac),
             t2=self.tm,
         )
+
+
+def _jacobian_view(cjac: np.ndarray) -> np.ndarray:
+    """The real Jacobian B + (n, J, 2, J, 2) as a view of the complex storage
+    B + (J_k, J_m, 2_b, n) (real and imaginary parts are the output coordinates)."""
+    *batch, J, _, _, n = cjac.shape
+    r = cjac.view(float).reshape(tuple(batch) + (J, J, 2, n, 2))
+    nb = len(batch)
+    return r.transpose(list(range(nb)) + [nb + 3, nb, nb + 4, nb + 1, nb + 2])
 
 
 def _last_to(a: np.ndarray, k: int) -> np.ndarray:
@@ -276,57 +287,39 @@ def _rotation(m, phi: np.ndarray, uniform: bool, scale=1.0) -> np.ndarray:
 
 @dataclass(frozen=True)
 class _Cols:
-    """Sparsity of one joint's Jacobian block: x_k depends only on the x̄ of its ancestors
-    `cols` (itself and the joints it is placed from, recursively). Blocks are stored
-    compact, shape B + (2, len(cols), 2, m); `si`, `sj` place the sources' blocks in it and
-    `ck`, `ci`, `cj` are the positions of k, i, j."""
+    """Sparsity of one joint's Jacobian row: x_k depends only on the x̄ of its ancestors
+    (itself and the joints it is placed from, recursively), which lie in the column range
+    `cols` (a slice of joint indices). Rows are complex, G[c, b] = ∂(x_k + i y_k)/
+    ∂x̄_{cols.start + c, b}, computed over that range straight in the output (zeros
+    elsewhere); `ck`, `ci`, `cj` are the positions of k, i, j in it."""
 
-    cols: np.ndarray | slice
-    si: np.ndarray | slice | None = None
-    sj: np.ndarray | slice | None = None
+    cols: slice
     ck: int = 0
     ci: int = 0
     cj: int = 0
 
 
 def _jac_layout(pl: Plan) -> dict[int, _Cols]:
-    """The Jacobian sparsity of every joint (computed once per plan)."""
+    """The Jacobian sparsity of every joint (computed once per plan). A source's range
+    lies inside its child's, so a child reads its sources' rows over its own range."""
     cached = pl.__dict__.get("_cols")
     if cached is not None:
         return cached
-    anc: dict[int, tuple[int, ...]] = {}
+    span: dict[int, tuple[int, int]] = {}
     lay: dict[int, _Cols] = {}
     for s in pl.steps:
         k = s.joint
-        if s.rule == "fixed":
-            anc[k] = (k,)
-            lay[k] = _Cols(np.array([k]))
-            continue
-        src = s.sources
-        a = tuple(sorted(set().union(*(anc[q] for q in src), {k})))
-        anc[k] = a
-        pos = {q: n for n, q in enumerate(a)}
-        if s.rule == "motor":
-            lay[k] = _Cols(np.array(a), ck=pos[k], cj=pos[src[0]])
-        else:
-            i, j = src
-            lay[k] = _Cols(np.array(a), np.array([pos[q] for q in anc[i]]),
-                           np.array([pos[q] for q in anc[j]]), pos[k], pos[i], pos[j])
-    lay = {k: _Cols(_as_index(c.cols), _as_index(c.si), _as_index(c.sj), c.ck, c.ci, c.cj)
-           for k, c in lay.items()}
+        lo = min([k] + [span[q][0] for q in s.sources])
+        hi = max([k + 1] + [span[q][1] for q in s.sources])
+        span[k] = (lo, hi)
+        src = [q - lo for q in s.sources] + [0, 0]
+        lay[k] = _Cols(slice(lo, hi), k - lo, *src[:2])
     object.__setattr__(pl, "_cols", lay)
     return lay
 
 
-def _width(cols) -> int:
-    return cols.stop - cols.start if isinstance(cols, slice) else len(cols)
-
-
-def _as_index(a: np.ndarray | None):
-    """A slice where the index array is a contiguous range (cheaper than fancy indexing)."""
-    if a is None or len(a) == 0 or np.any(np.diff(a) != 1):
-        return a
-    return slice(int(a[0]), int(a[-1]) + 1)
+def _width(cols: slice) -> int:
+    return cols.stop - cols.start
 
 
 def _step_constants(lk: Linkage, pl: Plan, xbar: np.ndarray, own: bool) -> list[dict]:
@@ -385,25 +378,27 @@ def _evaluate(pl: Plan, consts: list, turned: dict, rots: list | None, sl: slice
     pws = [(np.empty(out.batch + (m,), dtype=complex), np.empty((2,) + out.batch + (m,)))
            for _ in range(npair)]
     x: dict[int, np.ndarray] = {}
-    jac: dict[int, np.ndarray] | None = {} if out.jac is not None else None
+    jac = None if out.jac is None else out.jac[..., sl]  # B + (J, J, 2, m), rows in place
     lay = _jac_layout(pl) if jac is not None else None
     t = 0
     for n, (s, c) in enumerate(zip(pl.steps, consts)):
         k = s.joint
         Z = out.pos[..., k, sl]
+        if jac is not None:
+            cols = lay[k]
+            G = jac[..., k, cols.cols, :, :]  # k's row over its column range
         if s.rule == "fixed":
             Z[...] = c["z"]
             if jac is not None:
-                jac[k] = _EYE
+                G[..., cols.ck, :, :] = _E
         elif s.rule == "motor":
             np.add(turned[n][..., sl], c["zj"], out=Z)
             if jac is not None:
-                rot = rots[s.motor][sl]
-                jac[k] = _motor_jac(lay[k], rot.real, rot.imag)
+                _motor_jac(cols, rots[s.motor][sl], G)
         elif s.rigid:
             _rigid(c, x[s.sources[0]], x[s.sources[1]], Z, cws[0])
             if jac is not None:
-                jac[k] = _rigid_jac(s, c, x, jac, out, lay[k])
+                _rigid_jac(s, c, x, jac, cols, G)
         else:
             slot, fresh = pairs.get(n, (None, True))
             d, (l2, inv) = (cws[0], ws[:2]) if slot is None else pws[slot]
@@ -413,10 +408,8 @@ def _evaluate(pl: Plan, consts: list, turned: dict, rots: list | None, sl: slice
             if bad is not None:
                 out.lock(k, sl, bad)
             if jac is not None:
-                jac[k] = _cosines_jac(s, c, q, jac, out, lay[k])
+                _cosines_jac(s, c, q, jac, cols, G)
         x[k] = Z
-        if jac is not None:
-            out.jac[..., k, :, :, :, sl][..., :, lay[k].cols, :, :] = jac[k]
 
 
 def _shared_pairs(pl: Plan) -> dict[int, tuple[int, bool]]:
@@ -441,18 +434,14 @@ def _shared_pairs(pl: Plan) -> dict[int, tuple[int, bool]]:
 # `_evaluate`)
 
 
-_EYE = np.eye(2)[:, None, :, None]  # ∂x̄_k/∂x̄_k, compact block (2, 1, 2, 1)
+# the unit directions x̄_{m,0}, x̄_{m,1} as complex: ∂x_k/∂x̄_k of a fixed joint
+_E = np.array([1.0, 1j])[:, None]
 
 
-def _motor_jac(lay: _Cols, cs: np.ndarray, sn: np.ndarray) -> np.ndarray:
-    """x_k = R(θ)(x̄_k − x̄_j) + x̄_j  ⇒  ∂x_k = R E_k + (I − R) E_j, shape (2, 2, 2, m)."""
-    out = np.empty((2, 2, 2, cs.shape[-1]))
-    R = ((cs, -sn), (sn, cs))
-    for a in range(2):
-        for b in range(2):
-            out[a, lay.ck, b] = R[a][b]
-            out[a, lay.cj, b] = (a == b) - R[a][b]
-    return out
+def _motor_jac(cols: _Cols, rot: np.ndarray, G: np.ndarray) -> None:
+    """x_k = e^{iθ}(x̄_k − x̄_j) + x̄_j  ⇒  ∂x_k = e^{iθ} E_k + (1 − e^{iθ}) E_j, into G."""
+    np.multiply(_E, rot, out=G[..., cols.ck, :, :])
+    np.subtract(_E, G[..., cols.ck, :, :], out=G[..., cols.cj, :, :])
 
 
 # -- triangle rule, evaluated as the rigid map of one plate ---------------------------
@@ -467,57 +456,35 @@ def _rigid(c: dict, zi, zj, Z, w) -> None:
     Z += zi
 
 
-def _rigid_jac(s: Step, c: dict, x: dict, jac: dict, out: _Out, lay: _Cols) -> np.ndarray:
-    """∂x_k = J_i + M(c)(J_j − J_i) + M(z/w)(E_k − E_i) + M(−zc/w)(E_j − E_i), where
-    z = x_j − x_i, w = x̄_j − x̄_i and M(q) is the 2×2 matrix of multiplication by q."""
+def _rigid_jac(s: Step, c: dict, x: dict, jac: np.ndarray, cols: _Cols, G: np.ndarray) -> None:
+    """∂x_k = G_i + c (G_j − G_i) + (z/w)(E_k − E_i) − (zc/w)(E_j − E_i) in complex
+    arithmetic, where z = x_j − x_i and w = x̄_j − x̄_i; into G."""
     i, j = s.sources
-    z = x[j] - x[i]
-    Jk = _linear(jac[i], jac[j], ((c["cr"], -c["ci"]), (c["ci"], c["cr"])), out, lay)
-    mv = z / c["w"]
-    Mv, Mw = _cmat(mv), _cmat(-mv * c["c"])  # B + (2, 2, m)
-    Jk[..., :, lay.ck, :, :] += Mv
-    Jk[..., :, lay.ci, :, :] -= Mv + Mw
-    Jk[..., :, lay.cj, :, :] += Mw
-    return Jk
+    _linear(jac, i, j, c["c"], None, cols, G)
+    mv = (x[j] - x[i]) / c["w"]
+    Tv, Tw = _E * mv[..., None, :], _E * (mv * -c["c"])[..., None, :]  # B + (2, m)
+    G[..., cols.ck, :, :] += Tv
+    G[..., cols.ci, :, :] -= Tv + Tw
+    G[..., cols.cj, :, :] += Tw
 
 
-def _cmat(q: np.ndarray) -> np.ndarray:
-    """Real 2×2 matrices of multiplication by complex q (…, m): shape (…, 2, 2, m)."""
-    out = np.empty(q.shape[:-1] + (2, 2) + q.shape[-1:])
-    out[..., 0, 0, :] = out[..., 1, 1, :] = q.real
-    out[..., 1, 0, :] = q.imag
-    np.negative(q.imag, out=out[..., 0, 1, :])
-    return out
+def _linear(jac: np.ndarray, i: int, j: int, al, be, cols: _Cols, G: np.ndarray) -> None:
+    """G = G_i + α W + β W̄ with W = G_j − G_i over k's column range (α, β complex
+    B + (m,) or constants; β None for 0): the general real-linear map of the plane is
+    z ↦ αz + βz̄. The sources' rows are zero outside their own (smaller) ranges."""
+    Gi, Gj = jac[..., i, cols.cols, :, :], jac[..., j, cols.cols, :, :]
+    W = np.subtract(Gj, Gi)
+    np.multiply(W, _bc(al), out=G)
+    if be is not None:
+        np.conjugate(W, out=W)
+        W *= _bc(be)
+        G += W
+    G += Gi
 
 
-def _pair(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Stack two B + (m,) arrays to B + (2, m) (cheaper than np.stack for few arrays)."""
-    out = np.empty(np.broadcast_shapes(u.shape, v.shape)[:-1] + (2, max(u.shape[-1], v.shape[-1])))
-    out[..., 0, :] = u
-    out[..., 1, :] = v
-    return out
-
-
-def _linear(Ji: np.ndarray, Jj: np.ndarray, D, out: _Out, lay: _Cols) -> np.ndarray:
-    """J_i + D (J_j − J_i) on k's columns, with D a 2×2 of sample arrays; the compact
-    result has shape B + (2, len(lay.cols), 2, m)."""
-    m = max(Ji.shape[-1], Jj.shape[-1], np.shape(D[0][0])[-1])
-    nc = _width(lay.cols)
-    dJ = np.zeros(out.batch + (2, nc, 2, m))
-    dJ[..., :, lay.sj, :, :] = Jj
-    dJ[..., :, lay.si, :, :] -= Ji
-    Jk = np.empty(out.batch + (2, nc, 2, m))
-    tmp = np.empty(out.batch + (nc, 2, m))
-    for a in range(2):
-        row = Jk[..., a, :, :, :]
-        np.multiply(_bc(D[a][0]), dJ[..., 0, :, :, :], out=row)
-        row += np.multiply(_bc(D[a][1]), dJ[..., 1, :, :, :], out=tmp)
-    Jk[..., :, lay.si, :, :] += Ji
-    return Jk
-
-
-def _bc(v: np.ndarray) -> np.ndarray:
-    """A B + (m,) sample array shaped to broadcast against B + (J, 2, m)."""
+def _bc(v) -> np.ndarray:
+    """A B + (m,) sample array (or B + (1,) constant) shaped to broadcast against
+    B + (J, 2, m)."""
     return np.asarray(v)[..., None, None, :]
 
 
@@ -533,7 +500,7 @@ def _cosines(c: dict, zi, zj, Z, M, d, l2, inv, fresh: bool, w, tmp, hl):
     triangles at once in `_Out.motion`). d (complex), l² and 1/l² go to the arrays `d`,
     `l2`, `inv` (computed there unless `fresh` is false: another triangle on the same
     joints did); `w` (complex), `tmp` and `hl` are workspace. Returns the samples where
-    the triangle cannot close (or None), and (d, l², p/l, λh/l) for the Jacobian."""
+    the triangle cannot close (or None), and (d, 1/l², ω) for the Jacobian."""
     if fresh:
         np.subtract(zj, zi, out=d)
         np.multiply(d.real, d.real, out=l2)
@@ -558,40 +525,42 @@ def _cosines(c: dict, zi, zj, Z, M, d, l2, inv, fresh: bool, w, tmp, hl):
         np.negative(lhl, out=lhl)
     np.multiply(d, w, out=Z)
     Z += zi
-    return bad, (d, l2, pl, lhl)
+    return bad, (d, inv, w)
 
 
-def _cosines_jac(s: Step, c: dict, q: list, jac: dict, out: _Out, lay: _Cols) -> np.ndarray:
-    """Chain rule through d, l, p(l, a, b) and h(p, a), with e = d/l, n = e⊥:
-    ∂x_k/∂d = p_l (e + λ h_p n) eᵀ + (p/l) n nᵀ − λ (h/l) e nᵀ,
-    ∂x_k/∂a = (a/l) e + λ (a/h)(1 − p/l) n,   ∂x_k/∂b = −(b/l)(e − λ (p/h) n),
-    with p_l = ½ − (a² − b²)/(2l²), h_p = −p/h, a = l̄_ik, b = l̄_jk (see README).
-    The 2×2 ∂x_k/∂d is expanded in the products of e's components (fewer array ops)."""
+def _cosines_jac(s: Step, c: dict, q: list, jac: np.ndarray, cols: _Cols, G: np.ndarray) -> None:
+    """Chain rule in complex arithmetic: x_k = x_i + d·ω(l, a, b), ω = p/l + iλh/l,
+    l = |d|, d = x_j − x_i, a = l̄_ik, b = l̄_jk. With ω_l = ∂ω/∂l,
+    ∂x_k = G_i + α W + β W̄, W = G_j − G_i, α = ω + l ω_l/2, β = d² ω_l/(2l),
+    plus d ∂ω/∂a ∂a/∂x̄ + d ∂ω/∂b ∂b/∂x̄ on the columns of i, j, k, where
+    l ω_l/2 = (−K + i(2Kp/l − a²)/(2λh/l))/l², ∂ω/∂a = (a/l²)(1 + i(1 − p/l)/(λh/l)),
+    ∂ω/∂b = (b/l²)(−1 + i(p/l)/(λh/l)), K = (a² − b²)/2 (see README); into G."""
     i, j = s.sources
-    d, l2, pl, lhl = q  # d, l², p/l and λh/l from _cosines
-    dx, dy = d.real, d.imag
-    l = np.sqrt(l2)
-    inv_l = 1.0 / l
-    ex, ey = dx * inv_l, dy * inv_l
-    exx, exy, eyy = ex * ex, ex * ey, ey * ey
-    p_l = 0.5 - c["K"] * inv_l * inv_l
-    lph = pl / lhl  # λ p / h (λ² = 1)
-    r = p_l * lph
-    rl, pp = r + lhl, p_l - pl
-    D = (
-        (p_l * exx + pl * eyy + rl * exy, pp * exy + r * eyy - lhl * exx),
-        (pp * exy - r * exx + lhl * eyy, p_l * eyy + pl * exx - rl * exy),
-    )
-    Jk = _linear(jac[i], jac[j], D, out, lay)
-    ca = c["a"] * inv_l
-    cn = ca * (1.0 - pl) / lhl  # λ (a/h)(1 − p/l), h = |λh/l|·l
-    cb = c["b"] * inv_l
-    cbn = cb * lph
-    Da = _pair(ca * ex - cn * ey, ca * ey + cn * ex)  # (a/l) e + cn n, B+(2, m)
-    Db = _pair(-cb * ex - cbn * ey, -cb * ey + cbn * ex)  # −(b/l) e + (b/l) λ(p/h) n
-    Ta = Da[..., :, None, :] * c["uh"][..., None, :, :]  # ∂x_k/∂a ⊗ ∂a/∂x̄_k, B+(2, 2, m)
-    Tb = Db[..., :, None, :] * c["vh"][..., None, :, :]
-    Jk[..., :, lay.ck, :, :] += Ta + Tb
-    Jk[..., :, lay.ci, :, :] -= Ta
-    Jk[..., :, lay.cj, :, :] -= Tb
-    return Jk
+    d, inv, w = q  # d, 1/l² and ω from _cosines
+    pl, lhl = w.real, w.imag  # p/l, λh/l
+    rl = 1.0 / lhl
+    K = c["K"]
+    s_ = np.empty_like(w)  # l ω_l / 2
+    np.multiply(inv, -K, out=s_.real)
+    tmp = K * pl
+    tmp -= 0.5 * c["a2"]
+    tmp *= rl
+    np.multiply(tmp, inv, out=s_.imag)
+    al = np.add(w, s_)
+    u = d * inv  # d / l²
+    be = u * d
+    be *= s_
+    _linear(jac, i, j, al, be, cols, G)
+    v = u * rl
+    v *= 1j  # i d / (l² λh/l)
+    vp = v * pl
+    Ta = u + v  # ∂x_k/∂a = a (u + v (1 − p/l)), B + (m,)
+    Ta -= vp
+    Ta *= c["a"]
+    Tb = np.subtract(vp, u)  # ∂x_k/∂b = b (−u + v p/l)
+    Tb *= c["b"]
+    Ua = Ta[..., None, :] * c["uh"]  # ∂x_k/∂a ⊗ ∂a/∂x̄_k, B + (2, m)
+    Ub = Tb[..., None, :] * c["vh"]
+    G[..., cols.ck, :, :] += Ua + Ub
+    G[..., cols.ci, :, :] -= Ua
+    G[..., cols.cj, :, :] -= Ub
