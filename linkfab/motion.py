@@ -48,7 +48,6 @@ class Motion:
     triangle_joints: tuple[str, ...]
     jacobian: np.ndarray | None = None
     t2: np.ndarray = field(default=None, repr=False)  # t² of each triangle, B + (T, n)
-
     @cached_property
     def triangle_margins(self) -> np.ndarray:
         tm = np.subtract(1.0, np.sqrt(self.t2))
@@ -249,8 +248,8 @@ class _Out:
 def _jacobian_view(cjac: np.ndarray) -> np.ndarray:
     """The real Jacobian B + (n, J, 2, J, 2) as a view of the complex storage
     B + (J_k, J_m, 2_b, n) (real and imaginary parts are the output coordinates)."""
-    *batch, J, _, _, n = cjac.shape
-    r = cjac.view(float).reshape(tuple(batch) + (J, J, 2, n, 2))
+    *batch, Jk, Jm, _, n = cjac.shape
+    r = cjac.view(float).reshape(tuple(batch) + (Jk, Jm, 2, n, 2))
     nb = len(batch)
     return r.transpose(list(range(nb)) + [nb + 3, nb, nb + 4, nb + 1, nb + 2])
 
@@ -322,45 +321,55 @@ def _width(cols: slice) -> int:
     return cols.stop - cols.start
 
 
-def _step_constants(lk: Linkage, pl: Plan, xbar: np.ndarray, own: bool) -> list[dict]:
-    """Constants of every step for x̄ = `xbar`; cached on the Linkage for its own x̄."""
+def _step_constants(lk: Linkage, pl: Plan, xbar: np.ndarray, own: bool) -> list:
+    """Constants of every step for x̄ = `xbar`, each of shape B + (1,) (broadcast over
+    samples) or B + (2, 1); then 1/l̄_ik² of every non-rigid triangle, B + (T, 1), with
+    which the margins are finished in one pass. Computed for all steps of a rule at once
+    (editing simulates many x̄); cached on the Linkage for its own x̄."""
     if own and "_consts" in lk.__dict__:
         return lk.__dict__["_consts"]
-    consts = [_constants(s, xbar) for s in pl.steps]
-    tri = [c["inv_a"] ** 2 for s, c in zip(pl.steps, consts) if s.rule == "triangle" and not s.rigid]
-    # 1/l̄_ik² of every non-rigid triangle, B + (T, 1): the margins are finished in one pass
-    consts.append(np.stack(tri, -2) if tri else None)
+    z = xbar[..., 0] + 1j * xbar[..., 1]  # B + (J,)
+    consts: list = [None] * len(pl.steps)
+
+    def rule(kind, width: int) -> tuple[list[int], np.ndarray, list[np.ndarray]]:
+        steps = [n for n, s in enumerate(pl.steps)
+                 if (s.rule, s.rigid) == kind or s.rule == kind]
+        cols = np.array([[pl.steps[n].joint, *pl.steps[n].sources] for n in steps],
+                        dtype=np.intp).reshape(len(steps), width).T  # k, then the sources
+        return steps, np.arange(len(steps)), [z[..., c] for c in cols]
+
+    def at(a: np.ndarray, f: int) -> np.ndarray:
+        return a[..., f:f + 1]
+
+    steps, f, (zk,) = rule("fixed", 1)
+    for n, q in zip(steps, f):
+        consts[n] = {"z": at(zk, q)}
+    steps, f, (zk, zj) = rule("motor", 2)
+    d = zk - zj
+    for n, q in zip(steps, f):
+        consts[n] = {"zj": at(zj, q), "d": at(d, q)}
+    steps, f, (zk, zi, zj) = rule(("triangle", True), 3)
+    w = zj - zi
+    c = (zk - zi) / w
+    for n, q in zip(steps, f):
+        consts[n] = {"w": at(w, q), "c": at(c, q)}
+    steps, f, (zk, zi, zj) = rule(("triangle", False), 3)
+    u, v = zk - zi, zk - zj
+    a2, b2 = u.real ** 2 + u.imag ** 2, v.real ** 2 + v.imag ** 2  # l̄_ik², l̄_jk²
+    a, b = np.sqrt(a2), np.sqrt(b2)
+    lam = np.sign(((zj - zi).conjugate() * u).imag)  # orientation of (i, j, k) at x̄
+    lam[lam == 0] = 1.0  # collinear start: keep the ccw branch
+    K, thr = 0.5 * (a2 - b2), -_LOCK_TOL * a2
+    uh = np.stack((u.real / a, u.imag / a), -2)  # B + (2, T): ∂l̄_ik/∂x̄_k
+    vh = np.stack((v.real / b, v.imag / b), -2)
+    for n, q in zip(steps, f):
+        consts[n] = {"a2": at(a2, q), "K": at(K, q), "lam": at(lam, q), "a": at(a, q),
+                     "b": at(b, q), "thr": at(thr, q), "uh": at(uh, q), "vh": at(vh, q)}
+    # the triangles in plan order are these steps in order
+    consts.append((1.0 / a2)[..., :, None] if len(steps) else None)
     if own:
         object.__setattr__(lk, "_consts", consts)
     return consts
-
-
-def _constants(s: Step, xbar: np.ndarray) -> dict:
-    """Per-design constants of one step, each of shape B + (1,) (broadcast over samples)."""
-    def col(k: int, c: int) -> np.ndarray:
-        return xbar[..., k, c][..., None]
-
-    k = s.joint
-    if s.rule == "fixed":
-        return {"z": col(k, 0) + 1j * col(k, 1)}
-    if s.rule == "motor":
-        (j,) = s.sources
-        return {"zj": col(j, 0) + 1j * col(j, 1),
-                "d": (col(k, 0) - col(j, 0)) + 1j * (col(k, 1) - col(j, 1))}
-    i, j = s.sources
-    ux, uy = col(k, 0) - col(i, 0), col(k, 1) - col(i, 1)
-    if s.rigid:
-        w = (col(j, 0) - col(i, 0)) + 1j * (col(j, 1) - col(i, 1))
-        c = (ux + 1j * uy) / w
-        return {"cr": c.real, "ci": c.imag, "w": w, "c": c}  # B + (1,)
-    vx, vy = col(k, 0) - col(j, 0), col(k, 1) - col(j, 1)
-    a2, b2 = ux * ux + uy * uy, vx * vx + vy * vy  # l̄_ik², l̄_jk²
-    a, b = np.sqrt(a2), np.sqrt(b2)
-    lam = np.sign((col(j, 0) - col(i, 0)) * uy - (col(j, 1) - col(i, 1)) * ux)
-    lam = np.where(lam == 0, 1.0, lam)  # collinear start: keep the ccw branch
-    return {"a2": a2, "K": 0.5 * (a2 - b2), "lam": lam, "inv_a": 1.0 / a, "a": a, "b": b,
-            "thr": -_LOCK_TOL * a2, "uh": np.stack((ux / a, uy / a), -2),
-            "vh": np.stack((vx / b, vy / b), -2)}  # B + (2, 1)
 
 
 def _evaluate(pl: Plan, consts: list, turned: dict, rots: list | None, sl: slice,
