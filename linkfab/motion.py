@@ -48,8 +48,10 @@ class Motion:
     triangle_joints: tuple[str, ...]
     jacobian: np.ndarray | None = None
     t2: np.ndarray = field(default=None, repr=False)  # t² of each triangle, B + (T, n)
+
     @cached_property
     def triangle_margins(self) -> np.ndarray:
+        """1 − |t| of each non-rigid triangle, B + (n, T); NaN at invalid samples."""
         tm = np.subtract(1.0, np.sqrt(self.t2))
         if not self.valid.all():  # margins mean nothing where the linkage cannot be placed
             tm[np.broadcast_to(~self.valid[..., None, :], tm.shape)] = np.nan
