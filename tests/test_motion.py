@@ -137,6 +137,15 @@ def test_lockup_names_sample_and_joint():
     assert np.all(np.isnan(m.joint("B")[bad])) and np.all(np.isfinite(m.joint("B")[~bad]))
     assert np.all(np.isfinite(m.joint("A"))) and np.all(np.isfinite(m.joint("Q")))
     assert np.all(np.isnan(m.margin[bad]))
+    assert np.all(np.isnan(m.triangle_margins[bad]))
+    (step,) = linkfab.plan(lk).triangles
+    i, j = (lk.joint_names[q] for q in step.sources)
+    a, b = (np.linalg.norm(lk.initial[lk.joint_index(q)] - lk.initial[lk.joint_index("B")])
+            for q in (i, j))
+    l = np.linalg.norm(m.joint(j) - m.joint(i), axis=-1)
+    t = (l**2 + a**2 - b**2) / (2 * l * a)
+    np.testing.assert_allclose(m.triangle_margins[~bad, 0], 1 - np.abs(t[~bad]), atol=1e-12)
+    np.testing.assert_allclose(m.margin[~bad], m.triangle_margins[~bad].min(-1), atol=0)
 
 
 def test_lockup_fixture():
@@ -195,6 +204,26 @@ def test_batch_matches_single():
             np.testing.assert_allclose(mb.positions[a, b], m.positions, atol=1e-12)
             np.testing.assert_allclose(mb.jacobian[a, b], m.jacobian, atol=1e-9)
             np.testing.assert_allclose(mb.margin[a, b], m.margin, atol=1e-12)
+
+
+def test_batch_matches_single_across_blocks():
+    # n = 5000: the uniform profile comes from the √n tables (scaled per design), and the
+    # Jacobian is evaluated in two sample blocks
+    lk = linkfab.load(ROOT / "designs" / "jansen-leg.toml")
+    X = lk.initial + np.random.default_rng(2).normal(0, 0.05, (2,) + lk.initial.shape)
+    mb = linkfab.simulate(lk, initial=X, samples=5000, derivatives=True)
+    for b in range(2):
+        m = linkfab.simulate(lk, initial=X[b], samples=5000, derivatives=True)
+        np.testing.assert_allclose(mb.positions[b], m.positions, atol=1e-12)
+        np.testing.assert_allclose(mb.jacobian[b], m.jacobian, atol=1e-9)
+        np.testing.assert_allclose(mb.triangle_margins[b], m.triangle_margins, atol=1e-12)
+    # the crank joint against its closed form, for both designs
+    th = 2 * np.pi * np.arange(5000) / 5000
+    for b in range(2):
+        r = X[b, lk.joint_index("A")] - X[b, lk.joint_index("O")]
+        ref = np.stack([r[0] * np.cos(th) - r[1] * np.sin(th),
+                        r[0] * np.sin(th) + r[1] * np.cos(th)], -1) + X[b, lk.joint_index("O")]
+        np.testing.assert_allclose(mb.joint("A")[b], ref, atol=1e-11)
 
 
 def test_batch_lockup_names_batch_index():
