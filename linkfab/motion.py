@@ -184,7 +184,7 @@ def _check_redundant(lk: Linkage, pl: Plan, xbar: np.ndarray, out: _Out, strict:
 # thousands of samples, not over samples); larger blocks spill from L2, smaller ones pay
 # numpy's per-call overhead more often (16384 was fastest on Jansen at n = 100 000).
 _CHUNK = 16384
-_JAC_BUDGET = 1 << 16  # complex Jacobian entries per row and block
+_JAC_BUDGET = 1 << 17  # complex Jacobian entries per row and block (8192 samples on Jansen)
 
 
 class _Out:
