@@ -74,11 +74,16 @@ def layers_summary(lk: Linkage, lay: Layering) -> str:
         out.append(f"{k:5d}  {z0:6.2f} – {z1:6.2f}  {', '.join(comps) or '(empty)'}")
     if lay.pins:
         w = max(len(p) for p in lay.pins)
-        out += ["", f"{'pin':<{w}}  layers  z (mm)           joins"]
+        out += ["", f"{'pin':<{w}}  layers  z (mm)           hardware    joins"]
         for p, span in lay.pins.items():
             z0, z1 = _pin_z(lay, span)
             joins = ", ".join(lk.components_of(p))
-            out.append(f"{p:<{w}}  {span[0]:>2}–{span[1]:<3}  {z0:6.2f} – {z1:6.2f}  {joins}")
+            below, above = lay.keepout[p]
+            hw = f"-{below} +{above}" if below or above else "none"
+            out.append(f"{p:<{w}}  {span[0]:>2}–{span[1]:<3}  {z0:6.2f} – {z1:6.2f}  "
+                       f"{hw:<10}  {joins}")
+        out.append(f"{'':<{w}}  (hardware: layers its nut reaches below and its head "
+                   f"above the span)")
     kinds = {"joint": 0, "overlap": 0, "sweep": 0}
     for c in lay.conflicts:
         kinds[c.kind] += 1
@@ -89,15 +94,18 @@ def layers_summary(lk: Linkage, lay: Layering) -> str:
         + (f", {kinds['sweep']} not proven apart between samples" if kinds["sweep"] else "")
         + f"); {len(lay.pin_conflicts)} part/pin pair"
         + ("s" if len(lay.pin_conflicts) != 1 else "")
-        + " where the part must stay outside the pin's span",
+        + " where the part must stay clear of the pin and its hardware"
+        + f"; {len(lay.pin_pairs)} pin pair" + ("s" if len(lay.pin_pairs) != 1 else "")
+        + " that may not share a layer",
     ]
     mc = lay.min_clearance
     if mc is None:
         out.append("no two parts share a layer")
     else:
         a = f"pin '{mc.a}'" if mc.pin else f"'{mc.a}'"
+        b = f"pin '{mc.b}'" if mc.b in lay.pins else f"'{mc.b}'"
         out.append(
-            f"minimal clearance on a layer: {mc.value:.3f} mm between {a} and '{mc.b}' "
+            f"minimal clearance on a layer: {mc.value:.3f} mm between {a} and {b} "
             f"at sample {mc.sample} (motor angle {math.degrees(mc.angle):.3f}°)"
         )
         out.append(
@@ -143,12 +151,14 @@ def layering_dict(lk: Linkage, lay: Layering) -> dict:
             p: {
                 "layers": list(span),
                 "z": list(_pin_z(lay, span)),
+                "hardware_layers": {"below": lay.keepout[p][0], "above": lay.keepout[p][1]},
                 "components": list(lk.components_of(p)),
             }
             for p, span in lay.pins.items()
         },
         "conflicts": [_conflict_dict(c) for c in lay.conflicts],
         "pin_conflicts": [_conflict_dict(c) for c in lay.pin_conflicts],
+        "pin_pairs": [_conflict_dict(c) for c in lay.pin_pairs],
         "min_clearance": None
         if mc is None
         else {

@@ -227,7 +227,7 @@ class InterferenceReport:
         angles: their motor angles φ, degrees, shape (m,).
         pairs: every tested pair, in part order.
         attached: pairs fastened together and not tested (a motor shaft in its crank's
-            D-hole), as (a, b).
+            D-hole; a pin's hardware and the parts at its joint), as (a, b).
         collisions: every colliding (pair, sample), by sample then pair.
         pair_poses: tested pairs × poses.
         exact_tests: manifold3d tests made (the rest were covered by bounds).
@@ -507,14 +507,20 @@ def _inputs(x: Any) -> tuple[Linkage, Any, Any, list, str]:
                 raise
             layering = _as_pinned(x)
             note = f"the layering refused the pinned layers ({e}); checked the pinned stack"
-        return x, motion, layering, list(make_parts(x, layering)), note
+        return x, motion, layering, _with_fasteners(make_parts(x, layering)), note
     linkage = getattr(x, "linkage", None)
     motion = getattr(x, "motion", None)
     if not isinstance(linkage, Linkage) or motion is None or getattr(x, "parts", None) is None:
         raise LinkfabError("check_interference: expected a BuildResult (with linkage, motion, "
                            f"layering and parts), a Linkage or a design file, got "
                            f"{type(x).__name__}")
-    return linkage, motion, getattr(x, "layering", None), list(x.parts), ""
+    return linkage, motion, getattr(x, "layering", None), _with_fasteners(x.parts), ""
+
+
+def _with_fasteners(parts: Any) -> list:
+    """The parts, and the hardware at the pins when they come as a PartSet."""
+    extra = parts.fasteners() if hasattr(parts, "fasteners") else ()
+    return list(parts) + list(extra)
 
 
 @dataclass(frozen=True)
@@ -553,7 +559,7 @@ def _pairs(linkage: Linkage, meshes: Sequence[PartMesh]):
     for i, a in enumerate(meshes):
         for j in range(i + 1, len(meshes)):
             b = meshes[j]
-            if _fastened(a, b, drives) or _fastened(b, a, drives):
+            if _fastened(a, b, drives, comps) or _fastened(b, a, drives, comps):
                 attached.append((i, j))
                 continue
             pairs.append((i, j))
@@ -562,8 +568,11 @@ def _pairs(linkage: Linkage, meshes: Sequence[PartMesh]):
     return pairs, relation, attached
 
 
-def _fastened(a: PartMesh, b: PartMesh, drives: set) -> bool:
-    """A motor shaft and the component it drives (D-shaft in a D-hole: they turn as one)."""
+def _fastened(a: PartMesh, b: PartMesh, drives: set, comps: dict) -> bool:
+    """A motor shaft and the component it drives (D-shaft in a D-hole: they turn as one);
+    the hardware of a pin and the parts at its joint (the washers bear on them)."""
+    if a.kind == "hardware":
+        return b.joint == a.joint or a.joint in comps.get(b.component, ())
     return a.kind == "shaft" and a.component is None and (a.joint, b.component) in drives
 
 

@@ -54,6 +54,7 @@ import numpy as np
 from . import geometry as geo
 from .design import Linkage
 from .errors import DesignError, LayeringError, LockupError
+from .hardware import keepout_layers, keepout_radius
 from .layers_solve import (  # noqa: F401  (solver internals, re-exported for tests)
     _HEURISTIC_ORDERS,
     MILP_TIME,
@@ -145,8 +146,15 @@ class Layering:
         layer: component name -> layer index 0..count-1 (file order).
         count: L, the number of layers.
         pins: pin joint -> (lowest, highest) layer it spans.
+        keepout: pin joint -> (below, above): how many layers beyond its span its
+            hardware reaches, the nut below and the bolt head above (see `hardware`);
+            (0, 0) for a motor shaft.
         conflicts: the component pairs that may not share a layer (file order).
-        pin_conflicts: (pin, component) pairs: the component must lie outside the span.
+        pin_conflicts: (pin, component) pairs: the component comes near the pin's
+            hardware disc (or the bare pin, for a shaft) and must lie outside the span,
+            more than `keepout` layers away from it.
+        pin_pairs: (pin, pin) pairs whose hardware (or bare pins) come near each other:
+            their stacks, with the keepout layers, share no layer.
         optimal: whether `count` is proven minimal.
         span: total pin span, sum over pins of highest − lowest.
         span_optimal: whether `span` is proven minimal for `count` layers.
@@ -163,8 +171,10 @@ class Layering:
     layer: Mapping[str, int]
     count: int
     pins: Mapping[str, tuple[int, int]]
+    keepout: Mapping[str, tuple[int, int]]
     conflicts: tuple[Conflict, ...]
     pin_conflicts: tuple[Conflict, ...]
+    pin_pairs: tuple[Conflict, ...]
     optimal: bool
     span: int
     span_optimal: bool
@@ -244,16 +254,17 @@ def _motion_arrays(lk: Linkage, motion: Motion | None) -> tuple[np.ndarray, np.n
 class Sweep:
     """Result of the continuous-motion check of every relevant pair of parts.
 
-    Parts are the C components (file order) followed by the pins (`linkage.pins` order).
-    Pairs q: component–component pairs that do not share a joint, and (pin, component)
-    pairs where the component does not contain the pin.
+    Parts are the C components (file order) followed by the pins (`linkage.pins` order),
+    a pin's footprint the disc of its hardware (bare pin for a motor shaft).
+    Pairs q: component–component pairs that do not share a joint, (pin, component)
+    pairs where the component does not contain the pin, and pin–pin pairs.
 
     Attributes:
         names: part names, shape (P,) (components, then pin joints).
         ncomp: C.
         hulls: padded hull joint indices per part, shape (P, Hmax); sizes (P,) the true H.
         radius: footprint growth per part, shape (P,).
-        qa, qb: the pairs (part indices), shape (Q,); for pin pairs qa is the pin.
+        qa, qb: the pairs (part indices), shape (Q,); for pin pairs qa is a pin.
         conflict: per pair, None (proven apart) or (kind, sample, angle, clearance).
         bound: per pair, a lower bound of the clearance over the steps that needed
             exact distances (inf if none did; -inf for conflicts), shape (Q,).
@@ -280,6 +291,18 @@ class Sweep:
     step_ok: np.ndarray
 
 
+def _keepout(lk: Linkage) -> dict[str, tuple[float, tuple[int, int]]]:
+    """pin -> (radius of its disc, (below, above): layers beyond its span it reaches).
+    The disc holds the spacer rings it gets on empty layers of its span (bar_width/2)
+    and its bought hardware (nut below, bolt head above, washers); a motor shaft has no
+    hardware."""
+    shafts = {m.joint for m in lk.motors}
+    ring = geo.footprint_radius(lk)
+    hw = (max(ring, keepout_radius(lk.fabrication)), keepout_layers(lk.fabrication))
+    return {p: (max(ring, geo.pin_radius(lk)), (0, 0)) if p in shafts else hw
+            for p in lk.pins}
+
+
 def _parts(lk: Linkage):
     hulls = [geo.hull_joints(lk, c) for c in lk.components]
     pins = lk.pins
@@ -288,7 +311,8 @@ def _parts(lk: Linkage):
     hmax = int(sizes.max())
     pad = np.array([np.concatenate([h, np.repeat(h[-1:], hmax - len(h))]) for h in hulls])
     C = len(lk.components)
-    radius = np.array([geo.footprint_radius(lk)] * C + [geo.pin_radius(lk)] * len(pins))
+    keep = _keepout(lk)
+    radius = np.array([geo.footprint_radius(lk)] * C + [keep[p][0] for p in pins])
     names = tuple(lk.components) + tuple(pins)
     return names, C, pad, sizes, radius
 
@@ -309,6 +333,10 @@ def _pairs(lk: Linkage, C: int):
             if p not in comps[d].joints:
                 qa.append(C + n)
                 qb.append(d)
+    for n in range(len(lk.pins)):  # pin pairs: their hardware (or bare pins) may meet
+        for m in range(n + 1, len(lk.pins)):
+            qa.append(C + n)
+            qb.append(C + m)
     return np.array(qa, int), np.array(qb, int), tuple(joint_pairs)
 
 
@@ -495,7 +523,7 @@ def _problem(lk: Linkage, sw: Sweep) -> _Problem:
         edges.append((i, j))
         r = geo.footprint_radius(lk)
         why.append(Conflict(comps[i], comps[j], "joint", 0, 0.0, -2 * r, joint))
-    blocks, bwhy = [], []
+    blocks, bwhy, pairs, pwhy = [], [], [], []
     for q, c in enumerate(sw.conflict):
         if c is None:
             continue
@@ -504,9 +532,12 @@ def _problem(lk: Linkage, sw: Sweep) -> _Problem:
         if a < C:
             edges.append((a, b))
             why.append(conf)
-        else:
+        elif b < C:
             blocks.append((a - C, b))
             bwhy.append(conf)
+        else:
+            pairs.append((a - C, b - C))
+            pwhy.append(conf)
     order = sorted(range(len(edges)), key=lambda e: edges[e])
     edges = [edges[e] for e in order]
     why = [why[e] for e in order]
@@ -524,6 +555,9 @@ def _problem(lk: Linkage, sw: Sweep) -> _Problem:
         np.array(blocks, int).reshape(-1, 2),
         tuple(bwhy),
         MappingProxyType(pinned),
+        tuple(_keepout(lk)[p][1] for p in pins),
+        np.array(pairs, int).reshape(-1, 2),
+        tuple(pwhy),
     )
 
 
@@ -541,12 +575,18 @@ def _layering(lk, pos, phi, sw: Sweep, prob: _Problem, sol: _Solution) -> Layeri
     same = np.zeros(len(sw.qa), bool)
     cc = sw.qa < C
     same[cc] = l[sw.qa[cc]] == l[sw.qb[cc]]
-    pp = ~cc
+    # a pin's hardware reaches `margin` layers beyond its span
+    e = np.array(prob.margin, int).reshape(-1, 2)
+    reach_lo = np.array([pins[p][0] for p in prob.pins], int).reshape(-1) - e[:, 0]
+    reach_hi = np.array([pins[p][1] for p in prob.pins], int).reshape(-1) + e[:, 1]
+    pp = ~cc & (sw.qb < C)
     if pp.any():
-        p_lo = np.array([pins[p][0] for p in prob.pins])[sw.qa[pp] - C]
-        p_hi = np.array([pins[p][1] for p in prob.pins])[sw.qa[pp] - C]
         lv = l[sw.qb[pp]]
-        same[pp] = (lv >= p_lo) & (lv <= p_hi)
+        same[pp] = (lv >= reach_lo[sw.qa[pp] - C]) & (lv <= reach_hi[sw.qa[pp] - C])
+    p2 = ~cc & (sw.qb >= C)
+    if p2.any():  # pin pairs whose reaches share a layer
+        a, b = sw.qa[p2] - C, sw.qb[p2] - C
+        same[p2] = (np.maximum(reach_lo[a], reach_lo[b]) <= np.minimum(reach_hi[a], reach_hi[b]))
     min_clear, cbound = None, None
     qs = np.nonzero(same)[0]
     if len(qs):
@@ -579,8 +619,10 @@ def _layering(lk, pos, phi, sw: Sweep, prob: _Problem, sol: _Solution) -> Layeri
         layer=MappingProxyType({c: int(l[i]) for i, c in enumerate(prob.comps)}),
         count=count,
         pins=MappingProxyType(pins),
+        keepout=MappingProxyType(dict(zip(prob.pins, prob.margin))),
         conflicts=edges_c,
         pin_conflicts=blocks_c,
+        pin_pairs=tuple(prob.pair_why),
         optimal=sol.optimal,
         span=_span(prob, l),
         span_optimal=sol.span_optimal,

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from types import MappingProxyType
 
 import numpy as np
@@ -17,6 +17,7 @@ import numpy as np
 from .errors import LayeringError
 
 SEARCH_TIME = 10.0  # seconds of exact search before the best stack found is used
+SPAN_TIME = 3.0  # of which at most this long for the least span, once the count is known
 MILP_TIME = 10.0  # seconds for one integer program (order feasibility)
 _HEURISTIC_ORDERS = 8
 
@@ -27,7 +28,11 @@ _HEURISTIC_ORDERS = 8
 @dataclass(frozen=True, eq=False)
 class _Problem:
     """The combinatorial problem: components, which pairs may not share a layer (edges),
-    which components must stay outside which pin's span (blocks), pinned layers."""
+    which components must stay outside which pin's span (blocks), pinned layers, and how
+    many layers beyond its span each pin's hardware reaches (`margin`: (below, above) per
+    pin, empty for none): a component blocked by pin p keeps out of
+    [lowest − below, highest + above]. Pin pairs (`pairs`) whose hardware (or bare pins)
+    meet: their reaches [lowest − below, highest + above] must not share a layer."""
 
     comps: tuple[str, ...]
     edges: np.ndarray  # (E, 2) component pairs that may not share a layer
@@ -37,6 +42,31 @@ class _Problem:
     blocks: np.ndarray  # (B, 2): (pin index, component index) outside the pin's span
     block_why: tuple  # per block: Conflict
     pinned: Mapping[int, int]
+    margin: tuple[tuple[int, int], ...] = ()  # per pin: (below, above)
+    pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), int))  # (PP, 2) pins
+    pair_why: tuple = ()  # per pin pair: Conflict
+
+
+def _margin(prob: _Problem, p: int) -> tuple[int, int]:
+    return prob.margin[p] if prob.margin else (0, 0)
+
+
+def _pair_gaps(prob: _Problem, p: int, q: int) -> tuple[int, int]:
+    """(g_pq, g_qp): pin p's stack below q's needs lowest(q) − highest(p) > g_pq (p's head
+    and q's nut), and the other way round lowest(p) − highest(q) > g_qp."""
+    (bp, ap), (bq, aq) = _margin(prob, p), _margin(prob, q)
+    return ap + bq, aq + bp
+
+
+def _pair_ok(la: np.ndarray, lb: np.ndarray, g_ab: int, g_ba: int) -> bool:
+    """Whether placed layers la (pin a's members) and lb (pin b's) keep the stacks apart."""
+    return lb.min() - la.max() > g_ab or la.min() - lb.max() > g_ba
+
+
+def _spread(prob: _Problem) -> int:
+    """Layers apart that keep every rule in any order (below + above reaches)."""
+    return 1 + max((m[0] for m in prob.margin), default=0) + max(
+        (m[1] for m in prob.margin), default=0)
 
 
 
@@ -53,8 +83,9 @@ def _span(prob: _Problem, l: np.ndarray) -> int:
     return int(sum(l[m].max() - l[m].min() for m in prob.members))
 
 
-def _violations(prob: _Problem, l: np.ndarray) -> tuple[list[int], list[int]]:
-    """Edges and blocks violated by a complete or partial assignment (-1 = unplaced)."""
+def _violations(prob: _Problem, l: np.ndarray) -> tuple[list[int], list[int], list[int]]:
+    """Edges, blocks and pin pairs violated by a complete or partial assignment
+    (-1 = unplaced)."""
     la, lb = l[prob.edges[:, 0]], l[prob.edges[:, 1]]
     bad_e = np.nonzero((la >= 0) & (la == lb))[0].tolist()
     bad_b = []
@@ -63,15 +94,25 @@ def _violations(prob: _Problem, l: np.ndarray) -> tuple[list[int], list[int]]:
             continue
         lm = l[prob.members[p]]
         lm = lm[lm >= 0]
-        if len(lm) and lm.min() <= l[d] <= lm.max():
+        eb, ea = _margin(prob, p)
+        if len(lm) and lm.min() - eb <= l[d] <= lm.max() + ea:
             bad_b.append(n)
-    return bad_e, bad_b
+    bad_p = []
+    for n, (p, q) in enumerate(prob.pairs.tolist()):
+        la, lb = l[prob.members[p]], l[prob.members[q]]
+        la, lb = la[la >= 0], lb[lb >= 0]
+        if len(la) and len(lb) and not _pair_ok(la, lb, *_pair_gaps(prob, p, q)):
+            bad_p.append(n)
+    return bad_e, bad_b, bad_p
 
 
 def _restrict(
-    prob: _Problem, edges: list[int], blocks: list[int], pinned: list[int] | None = None
+    prob: _Problem, edges: list[int], blocks: list[int], pinned: list[int] | None = None,
+    pairs: list[int] | None = None,
 ) -> _Problem:
-    """The problem with only the given edges, blocks and pinned components."""
+    """The problem with only the given edges, blocks, pinned components and pin pairs
+    (all pin pairs when None)."""
+    pairs = list(range(len(prob.pairs))) if pairs is None else pairs
     return _Problem(
         prob.comps,
         prob.edges[edges].reshape(-1, 2),
@@ -83,14 +124,18 @@ def _restrict(
         prob.pinned
         if pinned is None
         else MappingProxyType({c: prob.pinned[c] for c in pinned}),
+        prob.margin,
+        prob.pairs[pairs].reshape(-1, 2),
+        tuple(prob.pair_why[k] for k in pairs),
     )
 
 
 def _kmax(prob: _Problem) -> int:
-    """Layers that always suffice if any stack exists: removing an empty layer above the
-    highest pinned one keeps every rule (they only compare layers)."""
+    """Layers that always suffice if any stack exists: a stack with every component on its
+    own layer, `_spread` layers apart, above the highest pinned one (spreading layers
+    apart keeps every rule)."""
     top = max(prob.pinned.values()) + 1 if prob.pinned else 0
-    return max(1, top + len(prob.comps) - len(prob.pinned))
+    return max(1, top + (len(prob.comps) - len(prob.pinned)) * _spread(prob))
 
 
 def _solve(prob: _Problem) -> _Solution:
@@ -111,15 +156,18 @@ def _check_pinned(prob: _Problem) -> None:
     l = np.full(len(prob.comps), -1)
     for c, k in prob.pinned.items():
         l[c] = k
-    bad_e, bad_b = _violations(prob, l)
+    bad_e, bad_b, bad_p = _violations(prob, l)
     if bad_e:
         _raise(prob, bad_e[:1], [], [], together=False)
     if bad_b:
         _raise(prob, [], bad_b[:1], [], together=False)
+    if bad_p:
+        _raise(prob, [], [], [], together=False, bad_p=bad_p[:1])
 
 
 def _raise(
-    prob: _Problem, bad_e: list[int], bad_b: list[int], pins: list[int], together: bool = True
+    prob: _Problem, bad_e: list[int], bad_b: list[int], pins: list[int], together: bool = True,
+    bad_p: list[int] = (),
 ) -> None:
     """LayeringError naming the parts of the given edges, blocks and pinned components.
     `together`: they cannot all hold at once (an irreducible set); otherwise each one is
@@ -154,6 +202,15 @@ def _raise(
                 f"the pin's span (layers {span[0]}..{span[-1]})"
             )
         lines.append(text)
+    for k in bad_p:
+        w = prob.pair_why[k]
+        text = (
+            f"the hardware of pins '{w.a}' and '{w.b}' meets at sample {w.sample} "
+            f"(motor angle {math.degrees(w.angle):.3f}°, clearance {w.clearance:.3f} mm)"
+        )
+        if not together:
+            text += ", but the pinned layers put their stacks next to each other"
+        lines.append(text)
     if not together:
         head = "the pinned layers make the stack impossible"
     elif pins:
@@ -164,12 +221,14 @@ def _raise(
     # structured culprits for callers and tests (attributes set on the instance)
     err.conflicts = tuple(prob.edge_why[e] for e in bad_e) + tuple(  # type: ignore[attr-defined]
         prob.block_why[b] for b in bad_b
-    )
+    ) + tuple(prob.pair_why[k] for k in bad_p)
     if not together:  # the pinned components involved
         pins = [prob.comps.index(w.a) for w in (prob.edge_why[e] for e in bad_e)]
         pins += [prob.comps.index(w.b) for w in (prob.edge_why[e] for e in bad_e)]
         for b in bad_b:
             pins += [int(prob.blocks[b][1])] + prob.members[prob.blocks[b][0]].tolist()
+        for k in bad_p:
+            pins += [c for q in prob.pairs[k].tolist() for c in prob.members[q].tolist()]
         pins = sorted({c for c in pins if c in prob.pinned})
     err.pinned = {prob.comps[c]: prob.pinned[c] for c in pins}  # type: ignore[attr-defined]
     raise err
@@ -255,8 +314,7 @@ def _greedy(prob: _Problem, order) -> np.ndarray | None:
             if insert:
                 t[t >= k] += 1
             t[c] = k
-            bad_e, bad_b = _violations(prob, t)
-            if bad_e or bad_b:
+            if any(_violations(prob, t)):
                 continue
             placed = t >= 0
             span = sum(
@@ -274,19 +332,17 @@ def _greedy(prob: _Problem, order) -> np.ndarray | None:
 
 
 def _compact(prob: _Problem, l: np.ndarray) -> np.ndarray:
-    """Drop empty layers above the highest pinned one (order is kept: still valid)."""
+    """Drop empty layers above the highest pinned one, from the top down, each only if
+    the stack stays valid (without hardware margins it always does: the order is kept)."""
     floor = max(prob.pinned.values()) + 1 if prob.pinned else 0
-    used = sorted(set(l.tolist()))
-    remap = {}
-    nxt = 0
-    for k in range(int(l.max()) + 1):
-        if k < floor:
-            remap[k] = k
-            nxt = k + 1
-        elif k in used:
-            remap[k] = nxt
-            nxt += 1
-    return np.array([remap[k] for k in l.tolist()])
+    l = np.array(l)
+    for k in range(int(l.max()), floor - 1, -1):
+        if (l == k).any():
+            continue
+        t = np.where(l > k, l - 1, l)
+        if _spread(prob) == 1 or not any(_violations(prob, t)):
+            l = t
+    return l
 
 
 # -- exact: search with pruning ------------------------------------------------------------------
@@ -306,8 +362,9 @@ class _Search:
     Domains are bit sets of layers. Propagation on every fixed component: conflicting
     neighbours lose its layer; a blocked component and the members of the pin stay on
     one side of each other; cliques of the conflict graph need as many layers as members
-    (Hall). Branching on the smallest domain; the mirror image of a stack is a stack, so
-    without pinned layers the first branch takes only the lower half. With `optimise`,
+    (Hall). Branching on the smallest domain; the mirror image of a stack is a stack when
+    every pin's hardware reaches as far up as down, so then, without pinned layers, the
+    first branch takes only the lower half. With `optimise`,
     branch and bound on the pin span (lower bound per pin: the members' domains, and
     |members| − 1 since they share the pin's joint)."""
 
@@ -318,10 +375,11 @@ class _Search:
         for a, b in prob.edges.tolist():
             self.nbr[a].append(b)
             self.nbr[b].append(a)
-        self.blocks = [(tuple(prob.members[p].tolist()), int(d)) for p, d in prob.blocks.tolist()]
+        self.blocks = [(tuple(prob.members[p].tolist()), int(d), _margin(prob, p))
+                       for p, d in prob.blocks.tolist()]
         self.as_d: list[list[int]] = [[] for _ in range(C)]
         self.as_m: list[list[int]] = [[] for _ in range(C)]
-        for i, (M, d) in enumerate(self.blocks):
+        for i, (M, d, _) in enumerate(self.blocks):
             self.as_d[d].append(i)
             for m in M:
                 self.as_m[m].append(i)
@@ -332,6 +390,19 @@ class _Search:
         self.members = [tuple(m.tolist()) for m in prob.members]
         self.deg = [len(self.nbr[c]) + len(self.as_d[c]) + len(self.as_m[c]) for c in range(C)]
         self.pinned = dict(prob.pinned)
+        self.symmetric = all(a == b for a, b in prob.margin)
+        # pin pairs, seen from each member: (own members, other members, g_own_below,
+        # g_other_below)
+        self.as_p: list[list[tuple]] = [[] for _ in range(C)]
+        for p, q in prob.pairs.tolist():
+            A, B = tuple(prob.members[p].tolist()), tuple(prob.members[q].tolist())
+            g_ab, g_ba = _pair_gaps(prob, p, q)
+            for m in A:
+                self.as_p[m].append((A, B, g_ab, g_ba))
+            for m in B:
+                self.as_p[m].append((B, A, g_ba, g_ab))
+            for m in set(A) | set(B):
+                self.deg[m] += 1
 
     def solve(self, optimise: bool, hint=None, bound: int | None = None):
         """(best layers or None, complete). Feasibility: the first stack found; optimise:
@@ -348,7 +419,7 @@ class _Search:
         if not self._propagate(dom, val, queue):
             return None, True
         try:
-            self._dfs(dom, val, not self.pinned)
+            self._dfs(dom, val, not self.pinned and self.symmetric)
         except _Timeout:
             return self.best, False
         except _Found:
@@ -356,7 +427,13 @@ class _Search:
         return self.best, True
 
     def _propagate(self, dom: list[int], val: list[int], queue: list[int]) -> bool:
-        nbr, blocks, above, below = self.nbr, self.blocks, self.above, self.below
+        nbr, blocks, above, below, full = self.nbr, self.blocks, self.above, self.below, self.full
+
+        def gt(x: int) -> int:  # layers > x
+            return full if x < 0 else 0 if x >= self.K - 1 else above[x]
+
+        def lt(x: int) -> int:  # layers < x
+            return 0 if x <= 0 else full if x >= self.K else below[x]
 
         def restrict(x: int, mask: int) -> bool:
             dx = dom[x]
@@ -378,28 +455,29 @@ class _Search:
             for n in nbr[c]:
                 if not restrict(n, nb):
                     return False
-            for b in self.as_d[c]:  # c is blocked by the pin: members all on one side
-                M, _ = blocks[b]
+            for b in self.as_d[c]:  # c is blocked by the pin: members all on one side,
+                M, _, (eb, ea) = blocks[b]  # beyond the hardware's reach
+                away = lt(v - ea) | gt(v + eb)
                 side = 0
                 for m in M:
-                    if not restrict(m, nb):
+                    if not restrict(m, away):
                         return False
                     if dom[m] & ~above[v] == 0:
                         side = 1
                     elif dom[m] & ~below[v] == 0:
                         side = -1
                 if side:
-                    mask = above[v] if side > 0 else below[v]
+                    mask = gt(v + eb) if side > 0 else lt(v - ea)
                     for m in M:
                         if not restrict(m, mask):
                             return False
             for b in self.as_m[c]:  # c is a member of a pin that blocks d
-                M, d = blocks[b]
+                M, d, (eb, ea) = blocks[b]
                 vd = val[d]
                 if vd >= 0:
-                    if vd == v:
+                    if not (v > vd + eb or v < vd - ea):
                         return False
-                    mask = above[vd] if v > vd else below[vd]
+                    mask = gt(vd + eb) if v > vd else lt(vd - ea)
                     for m in M:
                         if not restrict(m, mask):
                             return False
@@ -409,7 +487,26 @@ class _Search:
                         vm = val[m]
                         if vm >= 0:
                             lo, hi = min(lo, vm), max(hi, vm)
-                    if not restrict(d, ~(((1 << (hi + 1)) - 1) & ~((1 << lo) - 1))):
+                    if not restrict(d, lt(lo - eb) | gt(hi + ea)):
+                        return False
+            for A, B, g_ab, g_ba in self.as_p[c]:  # pin stacks of A and B apart
+                fa = [val[m] for m in A if val[m] >= 0]
+                fb = [val[m] for m in B if val[m] >= 0]
+                lo, hi = min(fa), max(fa)
+                if fb:
+                    if min(fb) - hi > g_ab:  # A below B
+                        ma, mb = lt(min(fb) - g_ab), gt(hi + g_ab)
+                    elif lo - max(fb) > g_ba:  # B below A
+                        ma, mb = gt(max(fb) + g_ba), lt(lo - g_ba)
+                    else:
+                        return False
+                    for m in A:
+                        if not restrict(m, ma):
+                            return False
+                else:
+                    mb = lt(lo - g_ba) | gt(hi + g_ab)
+                for m in B:
+                    if not restrict(m, mb):
                         return False
         for Q in self.cliques:
             u = 0
@@ -486,14 +583,15 @@ def _exact(prob: _Problem, order: np.ndarray | None, deadline: float) -> _Soluti
         if proven:
             return None
         best = _heuristic(prob)
-        if best is None and not prob.pinned:
-            best = order
+        if best is None and not prob.pinned and order is not None:
+            best = _compact(prob, order * _spread(prob))
         if best is None:
             raise LayeringError(  # pragma: no cover - needs a search timeout
                 f"no stack found within {SEARCH_TIME:g} s under the pinned layers"
             )
         return _Solution(best, int(best.max()) + 1 <= lbound, False, "heuristic")
     K = int(best.max()) + 1
+    deadline = min(deadline, time.perf_counter() + SPAN_TIME)
     sol, complete = _Search(prob, K, deadline).solve(True, hint=best, bound=_span(prob, best))
     if sol is not None:
         best = sol
@@ -501,13 +599,15 @@ def _exact(prob: _Problem, order: np.ndarray | None, deadline: float) -> _Soluti
 
 
 def _order_milp(
-    prob: _Problem, blocks: list[int] | None = None
+    prob: _Problem, blocks: list[int] | None = None, pairs: list[int] | None = None
 ) -> tuple[bool, np.ndarray | None]:
     """A stack with every component on its own layer, ignoring pinned layers, or None.
 
     A stack exists (without pinned layers) iff some total order of the components puts
-    each blocked component on one side of all the members of the pin (splitting a layer
-    into consecutive layers keeps every rule), so this decides feasibility. Variables
+    each blocked component on one side of all the members of the pin, and the members of
+    the two pins of a pin pair on either side of each other (splitting a layer into
+    consecutive layers, and spreading layers apart, keeps every rule), so this decides
+    feasibility. Variables
     o[a, b] (a below b) with transitivity; a block makes o[d, c] equal for all members c.
     Returns (False, None) if no order exists, else (True, layers): the layer of each
     component (a permutation), shape (C,), or None if MILP_TIME ran out undecided."""
@@ -547,6 +647,23 @@ def _order_milp(
             rlo.append(k0 - k1)
             rhi.append(k0 - k1)
             r += 1
+    for k in range(len(prob.pairs)) if pairs is None else pairs:
+        p, q = prob.pairs[k].tolist()
+        A_, B_ = prob.members[p].tolist(), prob.members[q].tolist()
+        if set(A_) & set(B_):  # one component holds both pins: never apart
+            return False, None
+        c0, a0, k0 = o(A_[0], B_[0])
+        for a in A_:
+            for b in B_:
+                if (a, b) == (A_[0], B_[0]):
+                    continue
+                c1, a1, k1 = o(a, b)
+                rows += [r, r]
+                cols += [c1, c0]
+                vals += [a1, -a0]
+                rlo.append(k0 - k1)
+                rhi.append(k0 - k1)
+                r += 1
     nv = len(col)
     A = coo_array((vals, (rows, cols)), shape=(r, nv)).tocsr()
     res = milp(
@@ -588,15 +705,19 @@ def _deletion_filter(items: list, feasible) -> list:
 
 def _explain(prob: _Problem, pinned: bool) -> None:
     """Raise LayeringError naming an irreducible set of rules that cannot all hold: pin
-    blocks only (no order of the parts works), or with pinned layers and conflicts."""
+    blocks and pin pairs only (no order of the parts works), or with pinned layers and
+    conflicts."""
     if not pinned:
-        core = _deletion_filter(
-            list(range(len(prob.blocks))), lambda bs: _order_milp(prob, bs)[0]
-        )
-        _raise(prob, [], sorted(core), [])
+        items = [("b", i) for i in range(len(prob.blocks))] + [
+            ("q", i) for i in range(len(prob.pairs))]
+        core = _deletion_filter(items, lambda its: _order_milp(
+            prob, [i for t, i in its if t == "b"], [i for t, i in its if t == "q"])[0])
+        _raise(prob, [], sorted(i for t, i in core if t == "b"), [],
+               bad_p=sorted(i for t, i in core if t == "q"))
     items = (
         [("p", c) for c in sorted(prob.pinned)]
         + [("b", i) for i in range(len(prob.blocks))]
+        + [("q", i) for i in range(len(prob.pairs))]
         + [("e", i) for i in range(len(prob.edges))]
     )
 
@@ -606,6 +727,7 @@ def _explain(prob: _Problem, pinned: bool) -> None:
             [i for t, i in its if t == "e"],
             [i for t, i in its if t == "b"],
             [i for t, i in its if t == "p"],
+            [i for t, i in its if t == "q"],
         )
         sol, complete = _Search(sub, _kmax(sub), time.perf_counter() + SEARCH_TIME).solve(False)
         return sol is not None or not complete
@@ -616,6 +738,7 @@ def _explain(prob: _Problem, pinned: bool) -> None:
         sorted(i for t, i in core if t == "e"),
         sorted(i for t, i in core if t == "b"),
         sorted(i for t, i in core if t == "p"),
+        bad_p=sorted(i for t, i in core if t == "q"),
     )
 
 

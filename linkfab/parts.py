@@ -29,56 +29,14 @@ import numpy as np
 from .design import Fabrication, Linkage
 from .errors import DesignError
 from .geometry import convex_hull, point_segment_distance
+from .hardware import bolt_length, fastener
 
-KINDS = ("bar", "plate", "crank", "frame", "pin", "shaft", "spacer")
+KINDS = ("bar", "plate", "crank", "frame", "pin", "shaft", "spacer", "hardware")
 FLAT_KINDS = ("bar", "plate", "crank", "frame", "spacer")
 MATERIALS = {"laser": "plywood", "fdm": "PLA"}
 PIN_MATERIAL = "steel"
 MIN_WEB = 0.5  # mm of material required between two holes of one part
 SHAFT_FLAT = 0.75  # D-shaft hole: the flat sits at SHAFT_FLAT·radius from the centre
-
-# Metric fasteners for pins: diameter -> (washer thickness DIN 125, nut height, nut name).
-_METRIC = {
-    2.0: (0.3, 1.6, "hex nut DIN 934"),
-    2.5: (0.5, 2.0, "hex nut DIN 934"),
-    3.0: (0.5, 4.0, "locknut DIN 985"),
-    4.0: (0.8, 5.0, "locknut DIN 985"),
-    5.0: (1.0, 5.0, "locknut DIN 985"),
-    6.0: (1.6, 6.0, "locknut DIN 985"),
-    8.0: (1.6, 8.0, "locknut DIN 985"),
-}
-_BOLT_LENGTHS = (
-    4,
-    5,
-    6,
-    8,
-    10,
-    12,
-    14,
-    16,
-    18,
-    20,
-    22,
-    25,
-    30,
-    35,
-    40,
-    45,
-    50,
-    55,
-    60,
-    65,
-    70,
-    75,
-    80,
-    90,
-    100,
-    110,
-    120,
-    130,
-    140,
-    150,
-)  # ISO 4762 / ISO 7380 lengths
 
 
 # -- 2D geometry: holes and exact rounded-hull profiles -----------------------------------
@@ -420,6 +378,32 @@ class PartSet(Sequence[Part]):
     def spacers(self) -> tuple[Part, ...]:
         return tuple(p for p in self.parts if p.kind == "spacer")
 
+    def fasteners(self) -> tuple[Part, ...]:
+        """The bought hardware at every pin (not motor shafts) as solids, for the 3D
+        check: above the pin, the bolt head on its washer (``head-<joint>``); below it,
+        the washer, nut and bolt end (``nut-<joint>``); each a cylinder of the widest
+        diameter (a hex nut's across corners), moving with its joint. Not fabricated:
+        the BOM lists them with the pins."""
+        fab = self.linkage.fabrication
+        f = fastener(fab)
+        out = []
+        for pin in self.parts:
+            if pin.kind != "pin":
+                continue
+            x, y = (float(v) for v in self.linkage.initial[self.linkage.joint_index(pin.joint)])
+            z0, z1 = pin.z
+            # below: the washer, the nut and the bolt's end, as long as bought (or cut)
+            below = min(bolt_length(fab, z1 - z0)) - (z1 - z0) - f.washer_t if f.bolt else f.below
+            for name, za, zb, d in (
+                (f"head-{pin.joint}", z1, z1 + f.above, max(f.head_d, f.washer_od)),
+                (f"nut-{pin.joint}", z0 - below, z0, max(f.nut_e, f.washer_od)),
+            ):
+                out.append(Part(name=name, kind="hardware", component=None, joint=pin.joint,
+                                solid=_cylinder(x, y, za, zb, d / 2, name), layer=pin.layer,
+                                layers=pin.layers, z=(za, zb), material=PIN_MATERIAL,
+                                length=zb - za, diameter=d, description=f.size))
+        return tuple(out)
+
 
 def layer_z(fab: Fabrication, layer: int) -> tuple[float, float]:
     """(z0, z1) of a layer: z0 = layer·(thickness + layer_gap), z1 = z0 + thickness."""
@@ -649,24 +633,24 @@ def _cylinder(x: float, y: float, z0: float, z1: float, r: float, label: str) ->
 
 def _bolt_text(fab: Fabrication, length: float) -> tuple[str, tuple[tuple[str, int], ...]]:
     """What to buy for a pin of `length` mm through the stack: a bolt with a nut and two
-    washers where the diameter is metric, else a rod cut to length."""
+    washers where the diameter is metric, else a rod cut to length (see `hardware`)."""
+    f = fastener(fab)
     d = fab.pin_diameter
-    spec = _METRIC.get(round(d, 3))
-    if spec is None:
+    if not f.bolt:
         return (
             f"pin Ø{d:g} mm rod, {length:.1f} mm long, secured with 2 retaining rings",
             ((f"Ø{d:g} mm rod, {length:.1f} mm", 1), (f"Ø{d:g} mm retaining ring", 2)),
         )
-    washer, nut, nut_name = spec
-    need = length + 2 * washer + nut + 1.0  # one thread pitch past the nut, rounded up
-    bolt = next((L for L in _BOLT_LENGTHS if L >= need - 1e-9), math.ceil(need))
-    m = f"M{d:g}"
+    bolt, cut = bolt_length(fab, length)
+    m = f.size
     items = (
-        (f"{m}x{bolt} button head bolt ISO 7380", 1),
-        (f"{m} {nut_name}", 1),
+        (f"{m}x{bolt:g} button head bolt ISO 7380", 1),
+        (f"{m} {f.nut_name}", 1),
         (f"{m} washer DIN 125", 2),
     )
-    return (f"{m}x{bolt} bolt + {m} {nut_name} + 2 washers (stack {length:.1f} mm)", items)
+    trim = f", cut to {cut:g} mm" if cut < bolt else ""
+    return (f"{m}x{bolt:g} bolt{trim} + {m} {f.nut_name} + 2 washers (stack {length:.1f} mm)",
+            items)
 
 
 def _shaft_text(fab: Fabrication, length: float) -> tuple[str, tuple[tuple[str, int], ...]]:

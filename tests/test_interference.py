@@ -109,8 +109,9 @@ def _brep_placed(solid, th, t):
 
 
 def _brute(build, samples):
-    """Every pair × pose by manifold3d directly: {pair: (gaps, volumes)}."""
-    lk, parts = build.linkage, list(build.parts)
+    """Every pair × pose by manifold3d directly: {pair: (gaps, volumes)}, the pins'
+    hardware included."""
+    lk, parts = build.linkage, list(build.parts) + list(build.parts.fasteners())
     meshes = [itf.mesh_part(p) for p in parts]
     out = {}
     T = {}
@@ -476,7 +477,14 @@ def test_report_dict_and_summary(crossing_report, jansen_report):
     assert "COLLISION: 'crank' and 'rocker' at sample" in crossing_report.summary()
     j = jansen_report.to_dict()
     assert j["ok"] and j["collisions"] == [] and j["min_clearance"]["relation"] == "hole"
-    assert j["attached"] == [["crank", "shaft-O"]]
+    assert ["crank", "shaft-O"] in j["attached"]
+    lk = load(ROOT / "designs" / "jansen-leg.toml")
+    for a, b in j["attached"]:  # else a pin's hardware with the parts at its joint
+        if [a, b] != ["crank", "shaft-O"]:
+            hw, other = (a, b) if a.startswith(("head-", "nut-")) else (b, a)
+            joint = hw.split("-", 1)[1]
+            assert hw.startswith(("head-", "nut-"))
+            assert other in lk.components_of(joint) or other.split("-")[1] == joint
 
 
 def test_bad_input():
@@ -512,3 +520,36 @@ def test_cli_check_layering_refusal(monkeypatch, capsys):
     monkeypatch.setattr(linkfab.layers, "assign_layers", refuse)
     assert main(["check", str(ROOT / "designs" / "crank-rocker-plate.toml")]) == 1
     assert "no collision-free stack" in capsys.readouterr().err
+
+
+def test_hardware_is_in_the_check(monkeypatch):
+    # a layering that ignores the bolts' heads and nuts (the bare pins only, as if the
+    # hardware took no room) puts the Jansen leg on 4 layers; the 3D check, which has
+    # the hardware, finds where it hits the parts around it
+    from types import SimpleNamespace
+
+    from linkfab import geometry, layers
+    from linkfab.parts import make_parts
+
+    lk = load(ROOT / "designs" / "jansen-leg.toml")
+    monkeypatch.setattr(layers, "_keepout",
+                        lambda lk: {p: (geometry.pin_radius(lk), (0, 0)) for p in lk.pins})
+    motion = simulate(lk)
+    lay = layers.assign_layers(lk, motion)
+    assert lay.count == 4
+    parts = make_parts(lk, lay)
+    assert {p.name for p in parts.fasteners()} == {
+        f"{k}-{j}" for j in "ABCDEF" for k in ("head", "nut")}
+    rep = itf.check_interference(SimpleNamespace(linkage=lk, motion=motion, layering=lay,
+                                                 parts=parts), poses=72)
+    assert not rep.ok
+    hw = {c.a for c in rep.collisions} | {c.b for c in rep.collisions}
+    assert all(c.a.startswith(("head-", "nut-")) or c.b.startswith(("head-", "nut-"))
+               for c in rep.collisions)
+    assert {"nut-A", "ground"} <= hw  # the crank pin's nut sweeps over the frame
+    # with the hardware in the layering, the same check passes
+    monkeypatch.undo()
+    lay = layers.assign_layers(lk, motion)
+    rep = itf.check_interference(SimpleNamespace(linkage=lk, motion=motion, layering=lay,
+                                                 parts=make_parts(lk, lay)), poses=72)
+    assert rep.ok and lay.count == 6

@@ -67,6 +67,30 @@ def check_angles(lk, phi):
     return np.concatenate([phi, np.array(extra)])
 
 
+# Bought hardware at a pin, from the standards (mm): ISO 7380 button head (M3: dk 5.7,
+# k 1.65; M4: 7.6, 2.2); DIN 125 washer (7.0 x 0.5; 9.0 x 0.8); DIN 985 locknut (m 4.0,
+# e 6.01; 5.0, 7.66); the bolt ends one thread pitch (1 mm) past the nut. Head and washer
+# above the pin's top layer, washer, nut and bolt end below its bottom layer; a motor
+# shaft has none. The widest part is the washer.
+HARDWARE = {
+    3.0: {"radius": 7.0 / 2, "above": 0.5 + 1.65, "below": 0.5 + 4.0 + 1.0},
+    4.0: {"radius": 9.0 / 2, "above": 0.8 + 2.2, "below": 0.8 + 5.0 + 1.0},
+}
+
+
+def hardware_layers(fab):
+    """(below, above): layers next to a stack that the hardware reaches into, from z."""
+    pitch = fab.thickness + fab.layer_gap
+    hw = HARDWARE[fab.pin_diameter]
+    out = []
+    for reach in (hw["below"], hw["above"]):
+        k = 0
+        while (k + 1) * pitch - fab.thickness < reach:  # layer k+1 away starts below reach
+            k += 1
+        out.append(k)
+    return tuple(out)
+
+
 class Brute:
     """All clearances of a design over the check poses, by the independent method."""
 
@@ -78,6 +102,12 @@ class Brute:
         self.idx = {c: [lk.joint_index(j) for j in lk.components[c].joints] for c in self.comps}
         self.R = lk.fabrication.bar_width / 2
         self.rp = (lk.fabrication.pin_diameter + lk.fabrication.clearance) / 2
+        self.hw = HARDWARE[lk.fabrication.pin_diameter]
+        self.shafts = {m.joint for m in lk.motors}
+        # the keep-out disc of a pin: its spacer rings (bar_width/2) and its hardware
+        self.rh = max(self.R, self.hw["radius"] + lk.fabrication.clearance / 2)
+        self.rs = max(self.R, self.rp)
+        self.reach = hardware_layers(lk.fabrication)
 
     def at(self, angle):
         """The same checker at the single pose `angle`."""
@@ -88,7 +118,9 @@ class Brute:
         return one
 
     def clearance(self, c):
-        """Clearance per pose for a Conflict (component pair or pin conflict)."""
+        """Clearance per pose for a Conflict (component pair, pin conflict, pin pair)."""
+        if c.pin and c.b in self.lk.pins:
+            return self.pins(c.a, c.b)
         return self.pin(c.a, c.b) if c.pin else self.parts(c.a, c.b)
 
     def shared(self, a, b):
@@ -99,8 +131,21 @@ class Brute:
         return core_distance(self.X, self.idx[a], self.idx[b]) - 2 * self.R
 
     def pin(self, p, d):
-        """Clearance between the disc of pin p and component d per pose."""
-        return core_distance(self.X, [self.lk.joint_index(p)], self.idx[d]) - self.rp - self.R
+        """Clearance between the keep-out disc of pin p (its hardware's, or the bare pin
+        for a motor shaft) and component d per pose."""
+        return core_distance(self.X, [self.lk.joint_index(p)], self.idx[d]) - self.r(p) - self.R
+
+    def r(self, p):
+        return self.rs if p in self.shafts else self.rh
+
+    def pins(self, p, q):
+        """Clearance between the keep-out discs of pins p and q per pose."""
+        k = [self.lk.joint_index(x) for x in (p, q)]
+        return core_distance(self.X, k[:1], k[1:]) - self.r(p) - self.r(q)
+
+    def margin(self, p):
+        """(below, above) layers the hardware of pin p reaches beyond its span."""
+        return (0, 0) if p in self.shafts else self.reach
 
     def conflicts(self):
         """Component pairs and (pin, component) pairs that meet at some check pose."""
@@ -113,7 +158,9 @@ class Brute:
             for d in self.comps:
                 if p not in self.lk.components[d].joints and self.pin(p, d).min() <= 0:
                     blocks.add((p, d))
-        return edges, blocks
+        pairs = {(p, q) for p, q in itertools.combinations(self.lk.pins, 2)
+                 if self.pins(p, q).min() <= 0}
+        return edges, blocks, pairs
 
 
 def check_layering(lk, lay, brute):
@@ -130,17 +177,58 @@ def check_layering(lk, lay, brute):
         d = brute.parts(a, b).min()
         assert d > 0, f"{a} and {b} on layer {lay.layer[a]} collide (clearance {d})"
         worst = min(worst, d)
+    fab = lk.fabrication
+    pitch = fab.thickness + fab.layer_gap
     for p in lk.pins:
         members = lk.components_of(p)
         lo = min(lay.layer[c] for c in members)
         hi = max(lay.layer[c] for c in members)
         assert lay.pins[p] == (lo, hi)
+        # in z: the pin from the bottom of layer lo to the top of layer hi; its hardware
+        # below and above that (none at a motor shaft)
+        z_lo, z_hi = lo * pitch, hi * pitch + fab.thickness
+        bolt = p not in brute.shafts
+        hw = brute.hw
+        k = lk.joint_index(p)
+        used = {lay.layer[c] for c in members}
         for d in comps:
-            if d not in members and lo <= lay.layer[d] <= hi:
-                clr = brute.pin(p, d).min()
+            if d in members:
+                continue
+            z0 = lay.layer[d] * pitch
+            z1 = z0 + fab.thickness
+            if z1 > z_lo and z0 < z_hi:  # the layers the pin passes through
+                # a spacer ring (bar_width/2) where the pin crosses a layer of none of
+                # its components
+                r = brute.R if lay.layer[d] not in used else brute.rp
+                clr = (core_distance(brute.X, [k], brute.idx[d]) - r - brute.R).min()
                 assert clr > 0, f"pin {p} (layers {lo}..{hi}) passes through {d} ({clr})"
-                worst = min(worst, clr)
-    fab = lk.fabrication
+            if bolt and (z1 > z_lo - hw["below"] and z0 < z_lo or z1 > z_hi and
+                         z0 < z_hi + hw["above"]):  # the nut or the head is at d's height
+                clr = (core_distance(brute.X, [k], brute.idx[d]) - hw["radius"] - brute.R).min()
+                assert clr > 0, f"the hardware of pin {p} (layers {lo}..{hi}) hits {d} ({clr})"
+            if z1 > z_lo - bolt * hw["below"] and z0 < z_hi + bolt * hw["above"]:
+                worst = min(worst, brute.pin(p, d).min())
+    # pins against pins: the bodies at each pin (in z: the pin with its spacer rings, the
+    # head above and the nut below) of two pins at the same height stay apart
+    bodies = {}
+    for p in lk.pins:
+        lo, hi = lay.pins[p]
+        z_lo, z_hi = lo * pitch, hi * pitch + fab.thickness
+        b = [(z_lo, z_hi, brute.rs)]
+        if p not in brute.shafts:
+            b += [(z_hi, z_hi + brute.hw["above"], brute.hw["radius"]),
+                  (z_lo - brute.hw["below"], z_lo, brute.hw["radius"])]
+        bodies[p] = b
+    for p, q in itertools.combinations(lk.pins, 2):
+        d = core_distance(brute.X, [lk.joint_index(p)], [lk.joint_index(q)]).min()
+        for za, zb, ra in bodies[p]:
+            for zc, zd, rb in bodies[q]:
+                if zb > zc and zd > za:
+                    assert d - ra - rb > 0, f"pins {p} and {q} collide ({d - ra - rb})"
+        (pb, pa), (qb, qa) = brute.margin(p), brute.margin(q)
+        if max(lay.pins[p][0] - pb, lay.pins[q][0] - qb) <= min(lay.pins[p][1] + pa,
+                                                                lay.pins[q][1] + qa):
+            worst = min(worst, brute.pins(p, q).min())  # stacks that share a layer
     for k, (z0, z1) in enumerate(lay.z):
         assert z0 == pytest.approx(k * (fab.thickness + fab.layer_gap))
         assert z1 == pytest.approx(z0 + fab.thickness)
@@ -152,21 +240,38 @@ def check_layering(lk, lay, brute):
     return worst
 
 
-def brute_minimum(comps, edges, blocks, members, pinned=None):
-    """Fewest layers and least span among them, by enumerating every assignment."""
+def brute_minimum(comps, edges, blocks, members, pinned=None, margin=None, pairs=()):
+    """Fewest layers and least span among them, by enumerating every assignment;
+    `margin`: pin -> (below, above), the layers its hardware reaches beyond its span;
+    `pairs`: pin pairs whose reaches must not share a layer."""
     pinned = pinned or {}
+    margin = margin or {}
     C = len(comps)
     ci = {c: i for i, c in enumerate(comps)}
     E = np.array([(ci[a], ci[b]) for a, b in edges], dtype=int).reshape(-1, 2)
-    for L in range(max(pinned.values(), default=0) + 1, max(pinned.values(), default=0) + C + 1):
-        grid = np.array(list(itertools.product(range(L), repeat=C)), dtype=np.int8)
+    spread = 1 + max((v[0] for v in margin.values()), default=0) + max(
+        (v[1] for v in margin.values()), default=0)
+    top = max(pinned.values(), default=0)
+    for L in range(top + 1, top + C * spread + 1):
+        if L**C > 3e6:
+            raise AssertionError("too many assignments to enumerate")  # pragma: no cover
+        grid = np.indices((L,) * C, dtype=np.int8).reshape(C, -1).T
         ok = np.all(grid[:, E[:, 0]] != grid[:, E[:, 1]], axis=1)
         for c, k in pinned.items():
             ok &= grid[:, ci[c]] == k
         for p, d in blocks:
             m = [ci[c] for c in members[p]]
             lo, hi = grid[:, m].min(axis=1), grid[:, m].max(axis=1)
-            ok &= (grid[:, ci[d]] < lo) | (grid[:, ci[d]] > hi)
+            eb, ea = margin.get(p, (0, 0))
+            ok &= (grid[:, ci[d]] < lo - eb) | (grid[:, ci[d]] > hi + ea)
+        for p, q in pairs:
+            reach = []
+            for x in (p, q):
+                m = [ci[c] for c in members[x]]
+                eb, ea = margin.get(x, (0, 0))
+                reach.append((grid[:, m].min(axis=1) - eb, grid[:, m].max(axis=1) + ea))
+            (a0, a1), (b0, b1) = reach
+            ok &= (a1 < b0) | (b1 < a0)
         if ok.any():
             g = grid[ok]
             span = sum(np.ptp(g[:, [ci[c] for c in members[p]]], axis=1) for p in members)
@@ -192,19 +297,23 @@ def test_bundled_design_is_confirmed_by_brute_force(path):
         check_refusal(lk, brute, e)
         return
     check_layering(lk, lay, brute)
-    edges, blocks = brute.conflicts()
+    edges, blocks, pairs = brute.conflicts()
     ours = {(c.a, c.b) for c in lay.conflicts}
     assert edges <= ours  # nothing the brute force sees is missed
     assert blocks <= {(c.a, c.b) for c in lay.pin_conflicts}
-    for c in lay.conflicts + lay.pin_conflicts:  # and what we report is real
-        assert c.pin == (c in lay.pin_conflicts)
+    assert pairs <= {(c.a, c.b) for c in lay.pin_pairs}
+    for c in lay.conflicts + lay.pin_conflicts + lay.pin_pairs:  # and what we report is real
+        assert c.pin == (c not in lay.conflicts)
         if c.kind == "overlap":
             d = brute.at(c.angle).clearance(c)[0]
             assert d == pytest.approx(c.clearance, abs=1e-6)
             assert d <= 1e-9
     if len(lk.components) <= 8:
         members = {p: lk.components_of(p) for p in lk.pins}
-        L, span = brute_minimum(brute.comps, edges, blocks, members)
+        margin = {p: brute.margin(p) for p in lk.pins}
+        assert dict(lay.keepout) == margin
+        L, span = brute_minimum(brute.comps, edges, blocks, members, margin=margin,
+                                pairs=pairs)
         assert lay.count == L
         assert lay.span == span
         assert lay.optimal and lay.span_optimal
@@ -231,9 +340,10 @@ def check_refusal(lk, brute, err):
     ci = {c: i for i, c in enumerate(comps)}
     E = np.array([(ci[a], ci[b]) for a, b in edges], dtype=int).reshape(-1, 2)
     C = len(comps)
-    # enough layers for any stack of these components under the pinned layers
+    # the rules without the hardware margins first (any stack obeying the rules with
+    # them obeys these too): enough layers for any stack under the pinned layers
     top = max(err.pinned.values(), default=-1) + 1 + C - len(err.pinned)
-    grid = np.array(list(itertools.product(range(top), repeat=C)), dtype=np.int16)
+    grid = np.indices((top,) * C, dtype=np.int16).reshape(C, -1).T
     ok = np.all(grid[:, E[:, 0]] != grid[:, E[:, 1]], axis=1)
     for c, k in err.pinned.items():
         ok &= grid[:, ci[c]] == k
@@ -241,18 +351,40 @@ def check_refusal(lk, brute, err):
         m = [ci[x] for x in members[p]]
         lo, hi = grid[:, m].min(axis=1), grid[:, m].max(axis=1)
         ok &= (grid[:, ci[d]] < lo) | (grid[:, ci[d]] > hi)
+    if ok.any() and blocks:  # then with the margins: spread such a stack's layers
+        # apart (without pinned layers, that always works) and check every rule again
+        spread = 1 + max(max(brute.margin(p)) for p, _ in blocks)
+        g = grid[ok][:2000]
+        g = np.argsort(np.argsort(g, axis=1, kind="stable"), axis=1) * spread
+        good = np.all(g[:, E[:, 0]] != g[:, E[:, 1]], axis=1)
+        for c, k in err.pinned.items():
+            good &= g[:, ci[c]] == k
+        for p, d in blocks:
+            m = [ci[x] for x in members[p]]
+            lo, hi = g[:, m].min(axis=1), g[:, m].max(axis=1)
+            eb, ea = brute.margin(p)
+            good &= (g[:, ci[d]] < lo - eb) | (g[:, ci[d]] > hi + ea)
+        ok = good
     assert not ok.any(), "the rules named can all hold"
 
 
 def test_strandbeest_layers():
-    # three leg modules: each needs the 4 layers of a Jansen leg, and the modules cannot
-    # share layers (their frames coincide); timing is in tests/bench/bench_build.py
+    # three leg modules: each needs the 6 layers of a Jansen leg (one of them left free
+    # for the nuts), the modules cannot share layers (their frames coincide), and the
+    # hardware of one module reaches into the layer next to it: one free layer between
+    # modules; timing is in tests/bench/bench_build.py
     lk, m = loaded(ROOT / "designs" / "strandbeest-3leg.toml")
+    jansen = layers.assign_layers(*loaded(ROOT / "designs" / "jansen-leg.toml"))
+    assert jansen.count == 6 and jansen.optimal and jansen.layers[1] == ()
     lay = layers.assign_layers(lk, m)
-    assert lay.count == 12 and lay.optimal
+    assert lay.count == 3 * 6 + 2 and lay.optimal
+    spans = []
     for n in (1, 2, 3):
-        legs = {lay.layer[c] for c in lk.components if c.endswith(str(n))}
-        assert len(legs) == 4
+        legs = sorted({lay.layer[c] for c in lk.components if c.endswith(str(n))})
+        spans.append((legs[0], legs[-1]))
+        assert legs[-1] - legs[0] == 5
+    spans.sort()
+    assert all(b[0] - a[1] == 2 for a, b in zip(spans, spans[1:]))
 
 
 # -- fixtures ----------------------------------------------------------------------------
@@ -320,9 +452,13 @@ def test_infeasible_pinned_layers_are_refused_by_name():
     with pytest.raises(LayeringError) as e:
         layers.assign_layers(lk)
     msg = str(e.value)
-    assert "pinned" in msg and "'O1'" in msg and "'crank2'" in msg and "sample 84" in msg
+    m = linkfab.simulate(lk)
+    brute = Brute(lk, m.angles)
+    first = int(np.argmax(brute.pin("O1", "crank2")[: m.samples] <= 0))  # at the samples
+    assert first > 0
+    assert "pinned" in msg and "'O1'" in msg and "'crank2'" in msg and f"sample {first}" in msg
     assert [(c.a, c.b) for c in e.value.conflicts] == [("O1", "crank2")]
-    check_refusal(lk, Brute(lk, linkfab.simulate(lk).angles), e.value)
+    check_refusal(lk, brute, e.value)
 
 
 def test_pinned_pair_on_one_layer_is_refused_by_name():
@@ -410,12 +546,16 @@ def four_legs():
 
 
 def test_more_than_thirty_components_exactly():
-    # the clique bound is 8 but 9 layers are needed: the search proves it
+    # the clique bound is 8 but 17 layers are needed (the hardware of the pins keeps
+    # neighbouring legs apart): the search proves it (the least span for 17 layers is
+    # left to the time limit)
     lk, m = four_legs()
     lay = layers.assign_layers(lk, m)
     assert len(lk.components) == 32
-    assert lay.optimal and lay.span_optimal and lay.method == "search"
-    assert lay.count == 9
+    assert lay.optimal and lay.method == "search"
+    prob = layers._problem(lk, layers.sweep(lk, m.angles, m.positions))
+    assert layers_solve._lower_bound(prob) == 8
+    assert lay.count == 17
     check_layering(lk, lay, Brute(lk, m.angles[::4]))
 
 
@@ -425,16 +565,16 @@ def test_heuristic_when_the_search_runs_out_of_time(monkeypatch):
     lay = layers.assign_layers(lk, m)
     assert lay.method == "heuristic"
     assert not lay.optimal and not lay.span_optimal
-    assert lay.count >= 9
+    assert lay.count >= 17
     check_layering(lk, lay, Brute(lk, m.angles[::4]))
 
 
 def test_search_matches_enumeration_on_random_problems():
     # the exact search against enumeration on random small conflict/pin structures
     rng = np.random.default_rng(7)
-    seen = {"feasible": 0, "infeasible": 0, "pinned": 0}
-    for trial in range(120):
-        C = int(rng.integers(3, 7))
+    seen = {"feasible": 0, "infeasible": 0, "pinned": 0, "margins": 0, "pairs": 0}
+    for trial in range(160):
+        C = int(rng.integers(3, 7 if trial % 4 < 2 else 6))
         comps = tuple(f"c{i}" for i in range(C))
         pins = []
         for _ in range(int(rng.integers(1, 5))):
@@ -456,6 +596,12 @@ def test_search_matches_enumeration_on_random_problems():
         if trial % 2 == 0:
             for c in rng.choice(C, int(rng.integers(1, 3)), replace=False).tolist():
                 pinned[c] = int(rng.integers(0, 3))
+        # hardware reaching (below, above) layers beyond a pin's span, in half the trials
+        margin = [tuple(rng.integers(0, 3, 2).tolist()) if trial % 4 >= 2 else (0, 0)
+                  for _ in pins]
+        # pin pairs whose stacks (with the margins) may not share a layer
+        PP = [(p, q) for p, q in itertools.combinations(range(len(pins)), 2)
+              if trial % 8 >= 4 and rng.random() < 0.4]
         prob = layers._Problem(
             comps,
             np.array(E, int).reshape(-1, 2),
@@ -468,14 +614,22 @@ def test_search_matches_enumeration_on_random_problems():
                 for p, d in B
             ),
             pinned,
+            tuple(margin),
+            np.array(PP, int).reshape(-1, 2),
+            tuple(layers.Conflict(f"p{p}", f"p{q}", "overlap", 0, 0.0, -1.0, pin=True)
+                  for p, q in PP),
         )
         members = {f"p{i}": [comps[c] for c in m] for i, m in enumerate(pins)}
         edges = {(comps[a], comps[b]) for a, b in E}
         blocks = {(f"p{p}", comps[d]) for p, d in B}
         seen["pinned"] += bool(pinned)
+        seen["margins"] += any(map(any, margin))
+        seen["pairs"] += bool(PP)
         try:
             L, span = brute_minimum(
-                list(comps), edges, blocks, members, {comps[c]: k for c, k in pinned.items()}
+                list(comps), edges, blocks, members, {comps[c]: k for c, k in pinned.items()},
+                {f"p{i}": e for i, e in enumerate(margin)},
+                [(f"p{p}", f"p{q}") for p, q in PP],
             )
         except AssertionError:
             with pytest.raises(LayeringError):
@@ -486,7 +640,7 @@ def test_search_matches_enumeration_on_random_problems():
         sol = layers._solve(prob)
         assert int(sol.layer.max()) + 1 == L
         assert layers._span(prob, sol.layer) == span
-        assert layers._violations(prob, sol.layer) == ([], [])
+        assert layers._violations(prob, sol.layer) == ([], [], [])
         assert all(sol.layer[c] == k for c, k in pinned.items())
         assert sol.optimal and sol.span_optimal
     assert min(seen.values()) >= 10, seen
@@ -538,6 +692,10 @@ def test_cli_layers_prints_json_and_plot(tmp_path, capsys):
     assert data["layers"][1]["z"] == [3.5, 6.5]
     assert data["samples"] == 120
     assert {(c["a"], c["b"]) for c in data["pin_conflicts"]} == {("O1", "crank2")}
+    for p, (below, above) in lay.keepout.items():
+        assert data["pins"][p]["hardware_layers"] == {"below": below, "above": above}
+    assert [(c["a"], c["b"]) for c in data["pin_pairs"]] == [(c.a, c.b) for c in lay.pin_pairs]
+    assert "hardware" in text and "pin pair" in text
     assert out_png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -558,3 +716,11 @@ def test_cli_layers_exit_codes(tmp_path, capsys):
     bad.write_text("format = 1\n")
     assert main(["layers", str(bad)]) == 2
     assert not (tmp_path / "x.json").exists()
+
+
+def test_cli_layers_shows_the_hardware_room(capsys):
+    assert main(["layers", str(ROOT / "designs" / "jansen-leg.toml")]) == 0
+    text = capsys.readouterr().out
+    assert "6 layers (proven minimal)" in text and "    1    3.50 –   6.50  (empty)" in text
+    rows = {line.split()[0]: line for line in text.splitlines() if line[:2] in ("O ", "A ")}
+    assert "none" in rows["O "[0]] and "-2 +1" in rows["A"]  # motor shaft; M3 bolt kit

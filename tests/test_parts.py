@@ -204,8 +204,7 @@ def test_pin_hardware_is_long_enough(fourbar):
             continue
         bolt = next(item for item, _ in pin.hardware if "bolt" in item)
         length = float(bolt.split("x")[1].split()[0])
-        washer, nut, _ = P._METRIC[3.0]
-        assert length >= pin.length + 2 * washer + nut
+        assert length >= pin.length + 2 * 0.5 + 4.0  # M3: washers DIN 125, locknut DIN 985
         assert dict(pin.hardware)["M3 washer DIN 125"] == 2
 
 
