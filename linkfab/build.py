@@ -342,6 +342,8 @@ def _report(res: BuildResult, cycle: dict, part_files: dict, sheets_info: list) 
             "optimal": bool(getattr(lay, "optimal", False)),
             "layer": {c: int(v) for c, v in lay.layer.items()},
             "pins": {j: [int(a), int(b)] for j, (a, b) in dict(getattr(lay, "pins", {})).items()},
+            "hardware_layers": {j: {"below": int(a), "above": int(b)}
+                                for j, (a, b) in dict(getattr(lay, "keepout", {})).items()},
             "z": {p.component: list(p.z) for p in res.parts.components},
         },
         "parts": parts,

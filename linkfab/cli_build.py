@@ -86,5 +86,7 @@ def _verified(res) -> str:
     else:
         tight = rep.tightest(1)
         gap = f", least clearance {tight[0].clearance:.3f} mm ({tight[0].a} / {tight[0].b})" if tight else ""
-        parts.append(f"no collisions over {len(rep.samples)} poses{gap}")
+        hw = sum(1 for n in rep.parts if n.startswith(("head-", "nut-")))
+        what = f" ({len(rep.parts) - hw} parts and {hw} bolt heads and nuts)" if hw else ""
+        parts.append(f"no collisions{what} over {len(rep.samples)} poses{gap}")
     return "verified: " + "; ".join(parts)

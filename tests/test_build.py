@@ -10,6 +10,7 @@ import csv
 import hashlib
 import importlib
 import json
+import re
 import math
 import time
 from pathlib import Path
@@ -342,7 +343,11 @@ def test_cli_exit_codes(tmp_path, capsys):
     rep = json.loads((out / "report.json").read_text())
     mm = rep["cycle"]["min_margin"]
     assert f"verified: cycle complete (min margin {mm['value']:.3f} at sample {mm['sample']}" in o.out
-    assert f"{rep['layering']['count']} layers" in o.out and "no collisions over" in o.out
+    assert f"{rep['layering']['count']} layers" in o.out
+    parts, hw = (int(v) for v in re.search(
+        r"no collisions \((\d+) parts and (\d+) bolt heads and nuts\) over", o.out).groups())
+    bolts = [p for p, h in rep["layering"]["hardware_layers"].items() if h["below"]]
+    assert hw == 2 * len(bolts) > 0 and parts > hw
     assert o.err == ""  # no progress bar when stderr is not a terminal
     assert json.loads((out / "report.json").read_text())["settings"]["kerf"] == 0.1
 
