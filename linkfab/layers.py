@@ -2,15 +2,21 @@
 the fewest layers.
 
 Parts and their footprints (see `geometry`): every component (bar, plate, and each fixed
-component of the frame) is a rounded convex hull of its joints grown by bar_width/2; every
-pin (a joint shared by two or more components) is a disc of diameter pin_diameter +
-clearance. A pin joining parts on layers a < b passes through every layer a..b.
+component of the frame) is a rounded convex hull of its joints grown by bar_width/2. A
+pin (a joint shared by two or more components) joining parts on layers a < b passes
+through every layer a..b (with a spacer ring of bar_width on the layers none of its parts
+is on), and its bought hardware reaches `below` layers under a and `above` layers over b
+(the nut and the bolt head, see `hardware`; none for a motor shaft). Its footprint is the
+disc that holds all of that (`_keepout`).
 
 Rules of a valid stack:
 - two components that share a joint are on different layers;
 - two components whose footprints meet anywhere in the cycle are on different layers;
 - a component whose footprint meets the disc of pin p anywhere in the cycle (and does not
-  contain p) lies strictly below or strictly above every component joined by p.
+  contain p) lies below or above every component joined by p, by more than the layers
+  p's hardware reaches on that side;
+- two pins whose discs meet anywhere in the cycle: their reaches (the span with the
+  hardware's layers) share no layer.
 
 A pin goes through the holes of the components it joins, so it is never tested against
 them; its disc lies inside each of their footprints (bar_width > hole diameter), so a
@@ -32,8 +38,8 @@ conflict, and a step still not proven apart makes it a conflict too. So "no coll
 holds for the continuous motion, not only at the samples.
 
 Assignment: whether any stack exists is decided first by an integer program over the
-order of the parts (scipy's HiGHS `milp`; splitting a layer keeps every rule, so a stack
-exists iff an order does); if none does, `LayeringError` names an irreducible set of
+order of the parts (scipy's HiGHS `milp`; splitting a layer, or spreading layers apart,
+keeps every rule, so a stack exists iff an order does); if none does, `LayeringError` names an irreducible set of
 rules that cannot all hold (a deletion filter). Then an exact search with pruning
 (domain propagation, clique bounds, mirror symmetry, branch and bound on the span)
 finds the fewest layers, then the least total pin span (sum over pins of highest −

@@ -86,8 +86,10 @@ def run(b: Build, naive_poses: int) -> None:
     sub = np.unique(np.linspace(0, n, naive_poses, endpoint=False).astype(int))
     if rep.collisions:  # make sure the subset sees some of them
         sub = np.unique(np.concatenate([sub, [c.sample for c in rep.collisions][::7]]))
-    meshes = [itf.mesh_part(p) for p in b.parts]
-    T = itf.part_transforms(b.linkage, list(b.parts), b.motion.positions[sub])
+    every = list(b.parts) + list(b.parts.fasteners())  # as the check has them
+    assert [p.name for p in every] == list(rep.parts)
+    meshes = [itf.mesh_part(p) for p in every]
+    T = itf.part_transforms(b.linkage, every, b.motion.positions[sub])
     T4 = np.zeros(T.shape[:2] + (4, 4))
     T4[..., :3, :] = T
     T4[..., 3, 3] = 1.0
