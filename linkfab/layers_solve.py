@@ -635,35 +635,27 @@ def _order_milp(
     def o(a, b):  # o(a below b) = coef * x[col] + const
         return (col[a, b], 1.0, 0.0) if a < b else (col[b, a], -1.0, 1.0)
 
-    for bi in range(len(prob.blocks)) if blocks is None else blocks:
-        p, d = prob.blocks[bi]
-        mem = prob.members[p].tolist()
-        c0, a0, k0 = o(int(d), mem[0])
-        for c in mem[1:]:
-            c1, a1, k1 = o(int(d), c)
-            rows += [r, r]
-            cols += [c1, c0]
-            vals += [a1, -a0]
+    def same_side(ab: list[tuple[int, int]]) -> None:  # o(a, b) equal for every pair
+        nonlocal r
+        c0, a0, k0 = o(*ab[0])
+        for a, b in ab[1:]:
+            c1, a1, k1 = o(a, b)
+            rows.extend((r, r))
+            cols.extend((c1, c0))
+            vals.extend((a1, -a0))
             rlo.append(k0 - k1)
             rhi.append(k0 - k1)
             r += 1
+
+    for bi in range(len(prob.blocks)) if blocks is None else blocks:
+        p, d = prob.blocks[bi]
+        same_side([(int(d), c) for c in prob.members[p].tolist()])
     for k in range(len(prob.pairs)) if pairs is None else pairs:
         p, q = prob.pairs[k].tolist()
         A_, B_ = prob.members[p].tolist(), prob.members[q].tolist()
         if set(A_) & set(B_):  # one component holds both pins: never apart
             return False, None
-        c0, a0, k0 = o(A_[0], B_[0])
-        for a in A_:
-            for b in B_:
-                if (a, b) == (A_[0], B_[0]):
-                    continue
-                c1, a1, k1 = o(a, b)
-                rows += [r, r]
-                cols += [c1, c0]
-                vals += [a1, -a0]
-                rlo.append(k0 - k1)
-                rhi.append(k0 - k1)
-                r += 1
+        same_side([(a, b) for a in A_ for b in B_])
     nv = len(col)
     A = coo_array((vals, (rows, cols)), shape=(r, nv)).tocsr()
     res = milp(

@@ -240,6 +240,31 @@ def check_layering(lk, lay, brute):
     return worst
 
 
+def rules_hold(grid, ci, edges, blocks, members, pinned=None, margin=None, pairs=()):
+    """Which rows of `grid` (assignments: a layer per component, columns by `ci`) keep
+    every rule: edges on different layers, pinned layers, blocked components beyond the
+    pin's reach (`margin`: pin -> (below, above)), and pin pairs whose reaches share no
+    layer."""
+    margin = margin or {}
+    E = np.array([(ci[a], ci[b]) for a, b in edges], dtype=int).reshape(-1, 2)
+    ok = np.all(grid[:, E[:, 0]] != grid[:, E[:, 1]], axis=1)
+    for c, k in (pinned or {}).items():
+        ok &= grid[:, ci[c]] == k
+
+    def reach(p):
+        m = [ci[c] for c in members[p]]
+        eb, ea = margin.get(p, (0, 0))
+        return grid[:, m].min(axis=1) - eb, grid[:, m].max(axis=1) + ea
+
+    for p, d in blocks:
+        lo, hi = reach(p)
+        ok &= (grid[:, ci[d]] < lo) | (grid[:, ci[d]] > hi)
+    for p, q in pairs:
+        (a0, a1), (b0, b1) = reach(p), reach(q)
+        ok &= (a1 < b0) | (b1 < a0)
+    return ok
+
+
 def brute_minimum(comps, edges, blocks, members, pinned=None, margin=None, pairs=()):
     """Fewest layers and least span among them, by enumerating every assignment;
     `margin`: pin -> (below, above), the layers its hardware reaches beyond its span;
@@ -248,7 +273,6 @@ def brute_minimum(comps, edges, blocks, members, pinned=None, margin=None, pairs
     margin = margin or {}
     C = len(comps)
     ci = {c: i for i, c in enumerate(comps)}
-    E = np.array([(ci[a], ci[b]) for a, b in edges], dtype=int).reshape(-1, 2)
     spread = 1 + max((v[0] for v in margin.values()), default=0) + max(
         (v[1] for v in margin.values()), default=0)
     top = max(pinned.values(), default=0)
@@ -256,22 +280,7 @@ def brute_minimum(comps, edges, blocks, members, pinned=None, margin=None, pairs
         if L**C > 3e6:
             raise AssertionError("too many assignments to enumerate")  # pragma: no cover
         grid = np.indices((L,) * C, dtype=np.int8).reshape(C, -1).T
-        ok = np.all(grid[:, E[:, 0]] != grid[:, E[:, 1]], axis=1)
-        for c, k in pinned.items():
-            ok &= grid[:, ci[c]] == k
-        for p, d in blocks:
-            m = [ci[c] for c in members[p]]
-            lo, hi = grid[:, m].min(axis=1), grid[:, m].max(axis=1)
-            eb, ea = margin.get(p, (0, 0))
-            ok &= (grid[:, ci[d]] < lo - eb) | (grid[:, ci[d]] > hi + ea)
-        for p, q in pairs:
-            reach = []
-            for x in (p, q):
-                m = [ci[c] for c in members[x]]
-                eb, ea = margin.get(x, (0, 0))
-                reach.append((grid[:, m].min(axis=1) - eb, grid[:, m].max(axis=1) + ea))
-            (a0, a1), (b0, b1) = reach
-            ok &= (a1 < b0) | (b1 < a0)
+        ok = rules_hold(grid, ci, edges, blocks, members, pinned, margin, pairs)
         if ok.any():
             g = grid[ok]
             span = sum(np.ptp(g[:, [ci[c] for c in members[p]]], axis=1) for p in members)
@@ -331,40 +340,32 @@ def check_refusal(lk, brute, err):
         else:
             assert f"sample {c.sample}" in str(err) or not str(err)
             assert brute.at(c.angle).clearance(c)[0] <= 1e-9
-        involved |= set(lk.components_of(c.a)) | {c.b} if c.pin else {c.a, c.b}
+        if c.pin and c.b in lk.pins:  # a pin pair
+            involved |= set(lk.components_of(c.a)) | set(lk.components_of(c.b))
+        else:
+            involved |= set(lk.components_of(c.a)) | {c.b} if c.pin else {c.a, c.b}
     comps = sorted(involved)
     assert len(comps) <= 9
     edges = {(c.a, c.b) for c in err.conflicts if not c.pin}
-    blocks = {(c.a, c.b) for c in err.conflicts if c.pin}
-    members = {p: [x for x in lk.components_of(p) if x in involved] for p, _ in blocks}
+    blocks = {(c.a, c.b) for c in err.conflicts if c.pin and c.b not in lk.pins}
+    pairs = {(c.a, c.b) for c in err.conflicts if c.pin and c.b in lk.pins}
+    pins = {p for p, _ in blocks} | {x for pq in pairs for x in pq}
+    members = {p: [x for x in lk.components_of(p) if x in involved] for p in pins}
+    margin = {p: brute.margin(p) for p in pins}
     ci = {c: i for i, c in enumerate(comps)}
-    E = np.array([(ci[a], ci[b]) for a, b in edges], dtype=int).reshape(-1, 2)
     C = len(comps)
     # the rules without the hardware margins first (any stack obeying the rules with
     # them obeys these too): enough layers for any stack under the pinned layers
     top = max(err.pinned.values(), default=-1) + 1 + C - len(err.pinned)
     grid = np.indices((top,) * C, dtype=np.int16).reshape(C, -1).T
-    ok = np.all(grid[:, E[:, 0]] != grid[:, E[:, 1]], axis=1)
-    for c, k in err.pinned.items():
-        ok &= grid[:, ci[c]] == k
-    for p, d in blocks:
-        m = [ci[x] for x in members[p]]
-        lo, hi = grid[:, m].min(axis=1), grid[:, m].max(axis=1)
-        ok &= (grid[:, ci[d]] < lo) | (grid[:, ci[d]] > hi)
-    if ok.any() and blocks:  # then with the margins: spread such a stack's layers
-        # apart (without pinned layers, that always works) and check every rule again
-        spread = 1 + max(max(brute.margin(p)) for p, _ in blocks)
+    ok = rules_hold(grid, ci, edges, blocks, members, err.pinned, None, pairs)
+    if ok.any() and any(map(any, margin.values())):  # then with the margins: spread
+        # such a stack's layers apart (without pinned layers, that always works) and
+        # check every rule again
+        spread = 1 + max(m[0] for m in margin.values()) + max(m[1] for m in margin.values())
         g = grid[ok][:2000]
         g = np.argsort(np.argsort(g, axis=1, kind="stable"), axis=1) * spread
-        good = np.all(g[:, E[:, 0]] != g[:, E[:, 1]], axis=1)
-        for c, k in err.pinned.items():
-            good &= g[:, ci[c]] == k
-        for p, d in blocks:
-            m = [ci[x] for x in members[p]]
-            lo, hi = g[:, m].min(axis=1), g[:, m].max(axis=1)
-            eb, ea = brute.margin(p)
-            good &= (g[:, ci[d]] < lo - eb) | (g[:, ci[d]] > hi + ea)
-        ok = good
+        ok = rules_hold(g, ci, edges, blocks, members, err.pinned, margin, pairs)
     assert not ok.any(), "the rules named can all hold"
 
 
@@ -384,7 +385,7 @@ def test_strandbeest_layers():
         spans.append((legs[0], legs[-1]))
         assert legs[-1] - legs[0] == 5
     spans.sort()
-    assert all(b[0] - a[1] == 2 for a, b in zip(spans, spans[1:]))
+    assert all(b[0] - a[1] == 2 for a, b in itertools.pairwise(spans))
 
 
 # -- fixtures ----------------------------------------------------------------------------
