@@ -246,7 +246,7 @@ def _write_all(res: BuildResult, cycle: dict, d: Path) -> dict:
         export.write_step(flat, d / sub / f"{p.name}.step")
         export.write_stl(flat, d / sub / f"{p.name}.stl")
         part_files[p.name] = f"{sub}/{p.name}"
-    asm = export.assembly(ps, lk, res.motion.positions[0], lk.name)
+    asm = export.assembly(list(ps) + list(ps.fasteners()), lk, res.motion.positions[0], lk.name)
     export.write_step(asm, d / "assembly.step")
     sheets_info = []
     if lk.fabrication.process == "laser":

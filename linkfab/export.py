@@ -469,7 +469,7 @@ def write_stl(shape: Any, path: Path) -> None:
 def assembly(parts: Sequence[Part], linkage, positions0: np.ndarray, name: str) -> Any:
     """A build123d Compound with every part placed at one pose: components moved by their
     rigid frames, pins and spacers by their joint's translation; each child labelled with
-    its part name and coloured by layer (pins grey).
+    its part name and coloured by layer (pins and their hardware grey).
 
     Args:
         positions0: joint positions of the pose, shape (J, 2) (sample 0).
@@ -495,7 +495,7 @@ def assembly(parts: Sequence[Part], linkage, positions0: np.ndarray, name: str) 
         s.label = p.name
         rgb = (
             PIN_COLOUR
-            if p.kind in ("pin", "shaft")
+            if p.kind in ("pin", "shaft", "hardware")
             else LAYER_COLOURS[p.layer % len(LAYER_COLOURS)]
         )
         s.color = bd.Color(*rgb)

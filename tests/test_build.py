@@ -163,12 +163,22 @@ def test_jansen_assembly_and_bom(jansen):
     res, out, _ = jansen
     asm = bd.import_step(out / "assembly.step")
     kids = {c.label: c for c in asm.children}
-    assert set(kids) == set(res.parts.names)
+    hw = res.parts.fasteners()
+    assert set(kids) == set(res.parts.names) | {p.name for p in hw}
     fab = res.linkage.fabrication
     for p in res.parts:
         bb = kids[p.name].bounding_box()
         z0 = p.layers[0] * (fab.thickness + fab.layer_gap)
         assert bb.min.Z == pytest.approx(z0, abs=1e-6)
+    for p in hw:  # the bolt heads on top of their pins, the nuts under them
+        pin = res.parts[f"pin-{p.joint}"]
+        bb = kids[p.name].bounding_box()
+        if p.name.startswith("head-"):
+            assert bb.min.Z == pytest.approx(pin.z[1], abs=1e-6)
+            assert bb.max.Z == pytest.approx(pin.z[1] + 0.5 + 1.65, abs=1e-6)
+        else:
+            assert bb.max.Z == pytest.approx(pin.z[0], abs=1e-6)
+            assert bb.max.X - bb.min.X == pytest.approx(7.0, abs=0.05)  # the washer
     rows = list(csv.DictReader((out / "bom.csv").open()))
     parts_rows = [r for r in rows if r["kind"] != "hardware"]
     assert sorted(r["part"] for r in parts_rows) == sorted(res.parts.names)

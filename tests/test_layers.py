@@ -2,6 +2,7 @@
 checker (all pairs, all samples, plus poses between samples), small designs reach the
 brute-force minimum, and refusals name their culprits."""
 
+import functools
 import itertools
 import json
 import math
@@ -293,6 +294,14 @@ def loaded(path):
     return lk, linkfab.simulate(lk)
 
 
+@functools.cache
+def bundled_layering(path):
+    """The layering of a bundled design, once per test session (the strandbeest takes
+    seconds): (linkage, motion, Layering)."""
+    lk, m = loaded(path)
+    return lk, m, layers.assign_layers(lk, m)
+
+
 # -- bundled designs ----------------------------------------------------------------------
 
 
@@ -301,7 +310,7 @@ def test_bundled_design_is_confirmed_by_brute_force(path):
     lk, m = loaded(path)
     brute = Brute(lk, m.angles)
     try:
-        lay = layers.assign_layers(lk, m)
+        lk, m, lay = bundled_layering(path)
     except LayeringError as e:
         check_refusal(lk, brute, e)
         return
@@ -374,10 +383,9 @@ def test_strandbeest_layers():
     # for the nuts), the modules cannot share layers (their frames coincide), and the
     # hardware of one module reaches into the layer next to it: one free layer between
     # modules; timing is in tests/bench/bench_build.py
-    lk, m = loaded(ROOT / "designs" / "strandbeest-3leg.toml")
-    jansen = layers.assign_layers(*loaded(ROOT / "designs" / "jansen-leg.toml"))
+    jansen = bundled_layering(ROOT / "designs" / "jansen-leg.toml")[2]
     assert jansen.count == 6 and jansen.optimal and jansen.layers[1] == ()
-    lay = layers.assign_layers(lk, m)
+    lk, _, lay = bundled_layering(ROOT / "designs" / "strandbeest-3leg.toml")
     assert lay.count == 3 * 6 + 2 and lay.optimal
     spans = []
     for n in (1, 2, 3):
