@@ -137,9 +137,10 @@ def simulate(
     consts = _step_constants(linkage, pl, xbar, initial is None)
     # per motor step, x_k − x_j = (x̄_k − x̄_j)·e^{iθ} (complex, B + (n,)); the bare e^{iθ}
     # of each motor only for the Jacobian
-    turned = {n: _rotation(linkage.motors[s.motor], phi, uniform, consts[n]["d"])
-              for n, s in enumerate(pl.steps) if s.rule == "motor"}
     rots = [_rotation(m, phi, uniform) for m in linkage.motors] if derivatives else None
+    turned = {n: _rotation(linkage.motors[s.motor], phi, uniform, consts[n]["d"])
+              if rots is None or len(phi) >= 1024 else rots[s.motor] * consts[n]["d"]
+              for n, s in enumerate(pl.steps) if s.rule == "motor"}
     if derivatives:  # Jacobian rows: 2·(column range)·m complex entries per joint
         widest = max(_width(c.cols) for c in _jac_layout(pl).values())
         chunk = max(256, _JAC_BUDGET // (2 * widest))
@@ -362,11 +363,13 @@ def _step_constants(lk: Linkage, pl: Plan, xbar: np.ndarray, own: bool) -> list:
     lam = np.sign(((zj - zi).conjugate() * u).imag)  # orientation of (i, j, k) at x̄
     lam[lam == 0] = 1.0  # collinear start: keep the ccw branch
     K, thr = 0.5 * (a2 - b2), -_LOCK_TOL * a2
+    nK, ha2 = -K, 0.5 * a2
     uh = np.stack((u.real / a, u.imag / a), -2)  # B + (2, T): ∂l̄_ik/∂x̄_k
     vh = np.stack((v.real / b, v.imag / b), -2)
     for n, q in zip(steps, f):
         consts[n] = {"a2": at(a2, q), "K": at(K, q), "lam": at(lam, q), "a": at(a, q),
-                     "b": at(b, q), "thr": at(thr, q), "uh": at(uh, q), "vh": at(vh, q)}
+                     "b": at(b, q), "thr": at(thr, q), "uh": at(uh, q), "vh": at(vh, q),
+                     "nK": at(nK, q), "ha2": at(ha2, q)}
     # the triangles in plan order are these steps in order
     consts.append((1.0 / a2)[..., :, None] if len(steps) else None)
     if own:
@@ -552,9 +555,9 @@ def _cosines_jac(s: Step, c: dict, q: list, jac: np.ndarray, cols: _Cols, G: np.
     rl = 1.0 / lhl
     K = c["K"]
     s_ = np.empty_like(w)  # l ω_l / 2
-    np.multiply(inv, -K, out=s_.real)
+    np.multiply(inv, c["nK"], out=s_.real)
     tmp = K * pl
-    tmp -= 0.5 * c["a2"]
+    tmp -= c["ha2"]
     tmp *= rl
     np.multiply(tmp, inv, out=s_.imag)
     al = np.add(w, s_)
