@@ -58,7 +58,8 @@ def _pin_z(lay: Layering, span: tuple[int, int]) -> tuple[float, float]:
 
 def layers_summary(lk: Linkage, lay: Layering) -> str:
     """The human-readable report printed by `linkfab layers`."""
-    proven = "proven minimal" if lay.optimal else "NOT proven minimal (search timed out)"
+    proven = ("NOT proven minimal (search timed out)" if not lay.optimal else "proven minimal"
+              if lay.directions_optimal else "proven minimal for these bolt directions")
     sproven = "proven minimal" if lay.span_optimal else "not proven minimal"
     out = [
         (f"{lk.name}: {lay.count} layer{'s' if lay.count != 1 else ''} ({proven}), "
@@ -74,16 +75,17 @@ def layers_summary(lk: Linkage, lay: Layering) -> str:
         out.append(f"{k:5d}  {z0:6.2f} – {z1:6.2f}  {', '.join(comps) or '(empty)'}")
     if lay.pins:
         w = max(len(p) for p in lay.pins)
-        out += ["", f"{'pin':<{w}}  layers  z (mm)           hardware    joins"]
+        out += ["", f"{'pin':<{w}}  layers  z (mm)           hardware         joins"]
         for p, span in lay.pins.items():
             z0, z1 = _pin_z(lay, span)
             joins = ", ".join(lk.components_of(p))
             below, above = lay.keepout[p]
             hw = f"-{below} +{above}" if below or above else "none"
+            hw += " head down" if p in lay.heads_down else ""
             out.append(f"{p:<{w}}  {span[0]:>2}–{span[1]:<3}  {z0:6.2f} – {z1:6.2f}  "
-                       f"{hw:<10}  {joins}")
-        out.append(f"{'':<{w}}  (hardware: layers its nut reaches below and its head "
-                   f"above the span)")
+                       f"{hw:<15}  {joins}")
+        out.append(f"{'':<{w}}  (hardware: layers the bolt's nut and head reach below and "
+                   f"above the span; head up unless it says head down)")
     kinds = {"joint": 0, "overlap": 0, "sweep": 0}
     for c in lay.conflicts:
         kinds[c.kind] += 1
@@ -136,6 +138,7 @@ def layering_dict(lk: Linkage, lay: Layering) -> dict:
         "source": lk.source,
         "count": lay.count,
         "optimal": lay.optimal,
+        "directions_optimal": lay.directions_optimal,
         "span": lay.span,
         "span_optimal": lay.span_optimal,
         "method": lay.method,
@@ -152,6 +155,8 @@ def layering_dict(lk: Linkage, lay: Layering) -> dict:
                 "layers": list(span),
                 "z": list(_pin_z(lay, span)),
                 "hardware_layers": {"below": lay.keepout[p][0], "above": lay.keepout[p][1]},
+                "head": "none" if lay.keepout[p] == (0, 0) else
+                ("down" if p in lay.heads_down else "up"),
                 "components": list(lk.components_of(p)),
             }
             for p, span in lay.pins.items()

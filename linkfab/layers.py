@@ -85,6 +85,7 @@ from .layers_solve import (  # noqa: F401  (solver internals, re-exported for te
     _solve,
     _span,
     _Timeout,
+    _turn_bolts,
     _violations,
 )
 from .motion import Motion, simulate
@@ -153,15 +154,19 @@ class Layering:
         count: L, the number of layers.
         pins: pin joint -> (lowest, highest) layer it spans.
         keepout: pin joint -> (below, above): how many layers beyond its span its
-            hardware reaches, the nut below and the bolt head above (see `hardware`);
-            (0, 0) for a motor shaft.
+            hardware reaches (see `hardware`); (0, 0) for a motor shaft.
+        heads_down: the pins whose bolt goes in head down (nut above the stack); every
+            other bolt has its head up. Chosen for the fewest layers.
+        directions_optimal: whether no other choice of bolt directions needs fewer
+            layers (every choice tried, up to `TURN_PINS` pins and `TURN_TIME` s).
         conflicts: the component pairs that may not share a layer (file order).
         pin_conflicts: (pin, component) pairs: the component comes near the pin's
             hardware disc (or the bare pin, for a shaft) and must lie outside the span,
             more than `keepout` layers away from it.
         pin_pairs: (pin, pin) pairs whose hardware (or bare pins) come near each other:
             their stacks, with the keepout layers, share no layer.
-        optimal: whether `count` is proven minimal.
+        optimal: whether `count` is proven minimal (over every bolt direction too when
+            `directions_optimal`, else for the directions chosen).
         span: total pin span, sum over pins of highest − lowest.
         span_optimal: whether `span` is proven minimal for `count` layers.
         method: "search" (exact search) or "heuristic" (the search ran out of time).
@@ -178,6 +183,8 @@ class Layering:
     count: int
     pins: Mapping[str, tuple[int, int]]
     keepout: Mapping[str, tuple[int, int]]
+    heads_down: frozenset[str]
+    directions_optimal: bool
     conflicts: tuple[Conflict, ...]
     pin_conflicts: tuple[Conflict, ...]
     pin_pairs: tuple[Conflict, ...]
@@ -230,7 +237,9 @@ def assign_layers(linkage: Linkage, motion: Motion | None = None) -> Layering:
         named = LayeringError(f"{linkage.source}: {e}")
         named.__dict__.update(e.__dict__)
         raise named from None
-    return _layering(linkage, pos, phi, sw, prob, sol)
+    turned, sol, directions = _turn_bolts(prob, sol)
+    heads_down = frozenset(p for p, a, b in zip(prob.pins, prob.margin, turned.margin) if a != b)
+    return _layering(linkage, pos, phi, sw, turned, sol, heads_down, directions)
 
 
 def _motion_arrays(lk: Linkage, motion: Motion | None) -> tuple[np.ndarray, np.ndarray]:
@@ -567,7 +576,8 @@ def _problem(lk: Linkage, sw: Sweep) -> _Problem:
     )
 
 
-def _layering(lk, pos, phi, sw: Sweep, prob: _Problem, sol: _Solution) -> Layering:
+def _layering(lk, pos, phi, sw: Sweep, prob: _Problem, sol: _Solution,
+              heads_down: frozenset = frozenset(), directions: bool = True) -> Layering:
     l = sol.layer
     C = sw.ncomp
     count = int(l.max()) + 1
@@ -626,6 +636,8 @@ def _layering(lk, pos, phi, sw: Sweep, prob: _Problem, sol: _Solution) -> Layeri
         count=count,
         pins=MappingProxyType(pins),
         keepout=MappingProxyType(dict(zip(prob.pins, prob.margin))),
+        heads_down=heads_down,
+        directions_optimal=directions,
         conflicts=edges_c,
         pin_conflicts=blocks_c,
         pin_pairs=tuple(prob.pair_why),

@@ -9,7 +9,8 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from itertools import product
 from types import MappingProxyType
 
 import numpy as np
@@ -18,6 +19,8 @@ from .errors import LayeringError
 
 SEARCH_TIME = 10.0  # seconds of exact search before the best stack found is used
 SPAN_TIME = 3.0  # of which at most this long for the least span, once the count is known
+TURN_PINS = 9  # bolt directions are all tried up to this many pins (2^n stacks)
+TURN_TIME = 3.0  # seconds for trying bolt directions
 MILP_TIME = 10.0  # seconds for one integer program (order feasibility)
 _HEURISTIC_ORDERS = 8
 
@@ -149,6 +152,52 @@ def _solve(prob: _Problem) -> _Solution:
     if res is None:
         _explain(prob, pinned=True)
     return res
+
+
+def _turn_bolts(prob: _Problem, sol: _Solution) -> tuple[_Problem, _Solution, bool]:
+    """Bolt directions: a bolt may also go in head down (nut up), which swaps the layers
+    its hardware reaches below and above. Tries the directions of the pins whose two
+    sides differ, fewest turned first (without pinned layers the first such pin stays:
+    turning every bolt over mirrors the stack), for fewer layers than `sol`; then the
+    least span for the best. Returns the problem with the directions chosen, its
+    solution, and whether every direction was proven no better (all tried, each search
+    complete)."""
+    asym = [p for p, (b, a) in enumerate(prob.margin) if b != a]
+    turnable = asym if prob.pinned else asym[1:]
+    if not turnable:
+        return prob, sol, True
+    if len(turnable) > TURN_PINS:
+        return prob, sol, False
+    deadline = time.perf_counter() + TURN_TIME
+    best_p, best_l, K = prob, sol.layer, int(sol.layer.max()) + 1
+    proven = sol.optimal
+    combos = sorted((f for f in product((False, True), repeat=len(turnable)) if any(f)), key=sum)
+    for flips in combos:
+        margin = list(prob.margin)
+        for p, f in zip(turnable, flips):
+            if f:
+                margin[p] = margin[p][::-1]
+        trial = replace(prob, margin=tuple(margin))
+        while K > 1:  # fewer layers with these directions?
+            if time.perf_counter() > deadline:
+                return _finish_turn(prob, sol, best_p, best_l, False)
+            found, complete = _Search(trial, K - 1, deadline).solve(False)
+            proven &= complete
+            if found is None:
+                break
+            best_p, best_l, K = trial, found, K - 1
+    return _finish_turn(prob, sol, best_p, best_l, proven)
+
+
+def _finish_turn(prob, sol, best_p, best_l, proven) -> tuple[_Problem, _Solution, bool]:
+    if best_p is prob:
+        return prob, sol, proven
+    K = int(best_l.max()) + 1
+    deadline = time.perf_counter() + SPAN_TIME
+    span_sol, complete = _Search(best_p, K, deadline).solve(
+        True, hint=best_l, bound=_span(best_p, best_l))
+    layer = _compact(best_p, span_sol if span_sol is not None else best_l)
+    return best_p, _Solution(layer, sol.optimal and proven, complete, sol.method), proven
 
 
 def _check_pinned(prob: _Problem) -> None:

@@ -381,23 +381,29 @@ class PartSet(Sequence[Part]):
     def fasteners(self) -> tuple[Part, ...]:
         """The bought hardware at every pin (not motor shafts) as solids, for the 3D
         check: above the pin, the bolt head on its washer (``head-<joint>``); below it,
-        the washer, nut and bolt end (``nut-<joint>``); each a cylinder of the widest
-        diameter (a hex nut's across corners), moving with its joint. Not fabricated:
-        the BOM lists them with the pins."""
+        the washer, nut and bolt end (``nut-<joint>``), the other way round for the pins
+        in the layering's `heads_down`; each a cylinder of the widest diameter (a hex
+        nut's across corners), moving with its joint. Not fabricated: the BOM lists
+        them with the pins."""
         fab = self.linkage.fabrication
         f = fastener(fab)
+        down = getattr(self.layering, "heads_down", frozenset())
         out = []
         for pin in self.parts:
             if pin.kind != "pin":
                 continue
             x, y = (float(v) for v in self.linkage.initial[self.linkage.joint_index(pin.joint)])
             z0, z1 = pin.z
-            # below: the washer, the nut and the bolt's end, as long as bought (or cut)
-            below = min(bolt_length(fab, z1 - z0)) - (z1 - z0) - f.washer_t if f.bolt else f.below
-            for name, za, zb, d in (
-                (f"head-{pin.joint}", z1, z1 + f.above, max(f.head_d, f.washer_od)),
-                (f"nut-{pin.joint}", z0 - below, z0, max(f.nut_e, f.washer_od)),
-            ):
+            # the nut side: the washer, the nut and the bolt's end, as long as bought (or cut)
+            nut = min(bolt_length(fab, z1 - z0)) - (z1 - z0) - f.washer_t if f.bolt else f.below
+            head_d, nut_d = max(f.head_d, f.washer_od), max(f.nut_e, f.washer_od)
+            if pin.joint in down:  # head down, nut up
+                bodies = ((f"head-{pin.joint}", z0 - f.above, z0, head_d),
+                          (f"nut-{pin.joint}", z1, z1 + nut, nut_d))
+            else:
+                bodies = ((f"head-{pin.joint}", z1, z1 + f.above, head_d),
+                          (f"nut-{pin.joint}", z0 - nut, z0, nut_d))
+            for name, za, zb, d in bodies:
                 out.append(Part(name=name, kind="hardware", component=None, joint=pin.joint,
                                 solid=_cylinder(x, y, za, zb, d / 2, name), layer=pin.layer,
                                 layers=pin.layers, z=(za, zb), material=PIN_MATERIAL,

@@ -10,8 +10,8 @@ import csv
 import hashlib
 import importlib
 import json
-import re
 import math
+import re
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -170,14 +170,19 @@ def test_jansen_assembly_and_bom(jansen):
         bb = kids[p.name].bounding_box()
         z0 = p.layers[0] * (fab.thickness + fab.layer_gap)
         assert bb.min.Z == pytest.approx(z0, abs=1e-6)
-    for p in hw:  # the bolt heads on top of their pins, the nuts under them
+    down = res.layering.heads_down
+    assert down  # the Jansen leg saves a layer by turning a bolt over
+    for p in hw:  # the bolt heads on top of their pins, the nuts under them (or turned)
         pin = res.parts[f"pin-{p.joint}"]
         bb = kids[p.name].bounding_box()
-        if p.name.startswith("head-"):
-            assert bb.min.Z == pytest.approx(pin.z[1], abs=1e-6)
-            assert bb.max.Z == pytest.approx(pin.z[1] + 0.5 + 1.65, abs=1e-6)
+        z0, z1 = pin.z
+        if p.name.startswith("head-") and p.joint in down:  # head under the stack
+            assert (bb.min.Z, bb.max.Z) == pytest.approx((z0 - 0.5 - 1.65, z0), abs=1e-6)
+        elif p.name.startswith("head-"):
+            assert (bb.min.Z, bb.max.Z) == pytest.approx((z1, z1 + 0.5 + 1.65), abs=1e-6)
         else:
-            assert bb.max.Z == pytest.approx(pin.z[0], abs=1e-6)
+            assert (bb.min.Z if p.joint in down else bb.max.Z) == pytest.approx(
+                z1 if p.joint in down else z0, abs=1e-6)
             assert bb.max.X - bb.min.X == pytest.approx(7.0, abs=0.05)  # the washer
     rows = list(csv.DictReader((out / "bom.csv").open()))
     parts_rows = [r for r in rows if r["kind"] != "hardware"]

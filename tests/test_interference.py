@@ -552,4 +552,4 @@ def test_hardware_is_in_the_check(monkeypatch):
     lay = layers.assign_layers(lk, motion)
     rep = itf.check_interference(SimpleNamespace(linkage=lk, motion=motion, layering=lay,
                                                  parts=make_parts(lk, lay)), poses=72)
-    assert rep.ok and lay.count == 6
+    assert rep.ok and lay.count == 5 and lay.heads_down

@@ -144,9 +144,18 @@ class Brute:
         k = [self.lk.joint_index(x) for x in (p, q)]
         return core_distance(self.X, k[:1], k[1:]) - self.r(p) - self.r(q)
 
-    def margin(self, p):
-        """(below, above) layers the hardware of pin p reaches beyond its span."""
-        return (0, 0) if p in self.shafts else self.reach
+    def margin(self, p, head_down=False):
+        """(below, above) layers the hardware of pin p reaches beyond its span (its bolt
+        head up, or down)."""
+        m = (0, 0) if p in self.shafts else self.reach
+        return m[::-1] if head_down else m
+
+    def reach_mm(self, p, head_down):
+        """(below, above): how far the hardware of pin p reaches from its stack, in mm."""
+        if p in self.shafts:
+            return 0.0, 0.0
+        head, nut = self.hw["above"], self.hw["below"]
+        return (head, nut) if head_down else (nut, head)
 
     def conflicts(self):
         """Component pairs and (pin, component) pairs that meet at some check pose."""
@@ -190,6 +199,7 @@ def check_layering(lk, lay, brute):
         z_lo, z_hi = lo * pitch, hi * pitch + fab.thickness
         bolt = p not in brute.shafts
         hw = brute.hw
+        below, above = brute.reach_mm(p, p in lay.heads_down)
         k = lk.joint_index(p)
         used = {lay.layer[c] for c in members}
         for d in comps:
@@ -203,11 +213,11 @@ def check_layering(lk, lay, brute):
                 r = brute.R if lay.layer[d] not in used else brute.rp
                 clr = (core_distance(brute.X, [k], brute.idx[d]) - r - brute.R).min()
                 assert clr > 0, f"pin {p} (layers {lo}..{hi}) passes through {d} ({clr})"
-            if bolt and (z1 > z_lo - hw["below"] and z0 < z_lo or z1 > z_hi and
-                         z0 < z_hi + hw["above"]):  # the nut or the head is at d's height
+            if bolt and (z1 > z_lo - below and z0 < z_lo or z1 > z_hi and
+                         z0 < z_hi + above):  # the nut or the head is at d's height
                 clr = (core_distance(brute.X, [k], brute.idx[d]) - hw["radius"] - brute.R).min()
                 assert clr > 0, f"the hardware of pin {p} (layers {lo}..{hi}) hits {d} ({clr})"
-            if z1 > z_lo - bolt * hw["below"] and z0 < z_hi + bolt * hw["above"]:
+            if z1 > z_lo - below and z0 < z_hi + above:
                 worst = min(worst, brute.pin(p, d).min())
     # pins against pins: the bodies at each pin (in z: the pin with its spacer rings, the
     # head above and the nut below) of two pins at the same height stay apart
@@ -215,10 +225,11 @@ def check_layering(lk, lay, brute):
     for p in lk.pins:
         lo, hi = lay.pins[p]
         z_lo, z_hi = lo * pitch, hi * pitch + fab.thickness
+        below, above = brute.reach_mm(p, p in lay.heads_down)
         b = [(z_lo, z_hi, brute.rs)]
         if p not in brute.shafts:
-            b += [(z_hi, z_hi + brute.hw["above"], brute.hw["radius"]),
-                  (z_lo - brute.hw["below"], z_lo, brute.hw["radius"])]
+            b += [(z_hi, z_hi + above, brute.hw["radius"]),
+                  (z_lo - below, z_lo, brute.hw["radius"])]
         bodies[p] = b
     for p, q in itertools.combinations(lk.pins, 2):
         d = core_distance(brute.X, [lk.joint_index(p)], [lk.joint_index(q)]).min()
@@ -226,7 +237,7 @@ def check_layering(lk, lay, brute):
             for zc, zd, rb in bodies[q]:
                 if zb > zc and zd > za:
                     assert d - ra - rb > 0, f"pins {p} and {q} collide ({d - ra - rb})"
-        (pb, pa), (qb, qa) = brute.margin(p), brute.margin(q)
+        (pb, pa), (qb, qa) = (brute.margin(x, x in lay.heads_down) for x in (p, q))
         if max(lay.pins[p][0] - pb, lay.pins[q][0] - qb) <= min(lay.pins[p][1] + pa,
                                                                 lay.pins[q][1] + qa):
             worst = min(worst, brute.pins(p, q).min())  # stacks that share a layer
@@ -328,8 +339,8 @@ def test_bundled_design_is_confirmed_by_brute_force(path):
             assert d <= 1e-9
     if len(lk.components) <= 8:
         members = {p: lk.components_of(p) for p in lk.pins}
-        margin = {p: brute.margin(p) for p in lk.pins}
-        assert dict(lay.keepout) == margin
+        margin = {p: brute.margin(p, p in lay.heads_down) for p in lk.pins}
+        assert dict(lay.keepout) == margin  # minimal for the bolt directions chosen
         L, span = brute_minimum(brute.comps, edges, blocks, members, margin=margin,
                                 pairs=pairs)
         assert lay.count == L
@@ -379,14 +390,17 @@ def check_refusal(lk, brute, err):
 
 
 def test_strandbeest_layers():
-    # three leg modules: each needs the 6 layers of a Jansen leg (one of them left free
-    # for the nuts), the modules cannot share layers (their frames coincide), and the
-    # hardware of one module reaches into the layer next to it: one free layer between
-    # modules; timing is in tests/bench/bench_build.py
+    # three leg modules: with every bolt head up each needs 6 layers (one left free for
+    # the nuts; a Jansen leg needs 5 with one bolt turned over, but the 18 bolts are too
+    # many to try every direction), the modules cannot share layers (their frames
+    # coincide), and the hardware of one module reaches into the layer next to it: one
+    # free layer between modules; timing is in tests/bench/bench_build.py
     jansen = bundled_layering(ROOT / "designs" / "jansen-leg.toml")[2]
-    assert jansen.count == 6 and jansen.optimal and jansen.layers[1] == ()
+    assert jansen.count == 5 and jansen.optimal and jansen.directions_optimal
+    assert len(jansen.heads_down) == 1 and () not in jansen.layers
     lk, _, lay = bundled_layering(ROOT / "designs" / "strandbeest-3leg.toml")
     assert lay.count == 3 * 6 + 2 and lay.optimal
+    assert not lay.heads_down and not lay.directions_optimal
     spans = []
     for n in (1, 2, 3):
         legs = sorted({lay.layer[c] for c in lk.components if c.endswith(str(n))})
@@ -581,7 +595,7 @@ def test_heuristic_when_the_search_runs_out_of_time(monkeypatch):
 def test_search_matches_enumeration_on_random_problems():
     # the exact search against enumeration on random small conflict/pin structures
     rng = np.random.default_rng(7)
-    seen = {"feasible": 0, "infeasible": 0, "pinned": 0, "margins": 0, "pairs": 0}
+    seen = {"feasible": 0, "infeasible": 0, "pinned": 0, "margins": 0, "pairs": 0, "turned": 0}
     for trial in range(160):
         C = int(rng.integers(3, 7 if trial % 4 < 2 else 6))
         comps = tuple(f"c{i}" for i in range(C))
@@ -652,7 +666,27 @@ def test_search_matches_enumeration_on_random_problems():
         assert layers._violations(prob, sol.layer) == ([], [], [])
         assert all(sol.layer[c] == k for c, k in pinned.items())
         assert sol.optimal and sol.span_optimal
-    assert min(seen.values()) >= 10, seen
+        # bolt directions: each pin's margin may be turned over; the fewest layers over
+        # every choice, by enumeration
+        turned, best, proven = layers._turn_bolts(prob, sol)
+        assert proven
+        asym = [i for i, e in enumerate(margin) if e[0] != e[1]]
+        counts = []
+        for flips in itertools.product((False, True), repeat=len(asym)):
+            m = dict(enumerate(margin))
+            m.update({i: margin[i][::-1] for i, f in zip(asym, flips) if f})
+            try:
+                counts.append(brute_minimum(
+                    list(comps), edges, blocks, members,
+                    {comps[c]: k for c, k in pinned.items()},
+                    {f"p{i}": e for i, e in m.items()}, [(f"p{p}", f"p{q}") for p, q in PP])[0])
+            except AssertionError:
+                pass
+        assert int(best.layer.max()) + 1 == min(counts) <= L
+        assert layers._violations(turned, best.layer) == ([], [], [])
+        assert all(best.layer[c] == k for c, k in pinned.items())
+        seen["turned"] += min(counts) < L
+    assert min(seen.values()) >= 5, seen
 
 
 # -- API details ---------------------------------------------------------------------------
@@ -730,6 +764,8 @@ def test_cli_layers_exit_codes(tmp_path, capsys):
 def test_cli_layers_shows_the_hardware_room(capsys):
     assert main(["layers", str(ROOT / "designs" / "jansen-leg.toml")]) == 0
     text = capsys.readouterr().out
-    assert "6 layers (proven minimal)" in text and "    1    3.50 –   6.50  (empty)" in text
-    rows = {line.split()[0]: line for line in text.splitlines() if line[:2] in ("O ", "A ")}
-    assert "none" in rows["O "[0]] and "-2 +1" in rows["A"]  # motor shaft; M3 bolt kit
+    assert "5 layers (proven minimal)" in text and "(empty)" not in text
+    rows = {line.split()[0]: line for line in text.splitlines()
+            if line.startswith(("O ", "A ", "B "))}
+    assert "none" in rows["O"] and "-2 +1" in rows["B"]  # motor shaft; M3 bolt kit
+    assert "-1 +2 head down" in rows["A"]  # turned over: one layer fewer
