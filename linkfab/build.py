@@ -344,6 +344,7 @@ def _report(res: BuildResult, cycle: dict, part_files: dict, sheets_info: list) 
             "pins": {j: [int(a), int(b)] for j, (a, b) in dict(getattr(lay, "pins", {})).items()},
             "hardware_layers": {j: {"below": int(a), "above": int(b)}
                                 for j, (a, b) in dict(getattr(lay, "keepout", {})).items()},
+            "heads_down": sorted(getattr(lay, "heads_down", ())),
             "z": {p.component: list(p.z) for p in res.parts.components},
         },
         "parts": parts,

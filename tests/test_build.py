@@ -172,6 +172,7 @@ def test_jansen_assembly_and_bom(jansen):
         assert bb.min.Z == pytest.approx(z0, abs=1e-6)
     down = res.layering.heads_down
     assert down  # the Jansen leg saves a layer by turning a bolt over
+    assert json.loads((out / "report.json").read_text())["layering"]["heads_down"] == sorted(down)
     for p in hw:  # the bolt heads on top of their pins, the nuts under them (or turned)
         pin = res.parts[f"pin-{p.joint}"]
         bb = kids[p.name].bounding_box()
