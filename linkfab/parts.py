@@ -466,6 +466,8 @@ def make_parts(linkage: Linkage, layering: Any, *, material: str | None = None) 
         shaft = j in motor_joints
         kind = "shaft" if shaft else "pin"
         desc, hw = _shaft_text(fab, z1 - z0) if shaft else _bolt_text(fab, z1 - z0)
+        if j in getattr(layering, "heads_down", ()):
+            desc += ", head down (nut on top)"
         name = names.take(f"{kind}-{j}")
         parts.append(
             Part(

@@ -173,6 +173,8 @@ def test_jansen_assembly_and_bom(jansen):
     down = res.layering.heads_down
     assert down  # the Jansen leg saves a layer by turning a bolt over
     assert json.loads((out / "report.json").read_text())["layering"]["heads_down"] == sorted(down)
+    for pin in res.parts.pins:  # the BOM tells the builder which way round
+        assert pin.description.endswith("head down (nut on top)") == (pin.joint in down)
     for p in hw:  # the bolt heads on top of their pins, the nuts under them (or turned)
         pin = res.parts[f"pin-{p.joint}"]
         bb = kids[p.name].bounding_box()
