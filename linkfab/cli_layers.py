@@ -25,7 +25,7 @@ from .cli import (
 )
 from .design import Linkage
 from .errors import LayeringError
-from .layers import Conflict, Layering
+from .layers import Conflict, Layering, _keepout
 
 
 def cmd_layers(args: argparse.Namespace) -> int:
@@ -217,17 +217,20 @@ def plot_layers(lk: Linkage, positions: np.ndarray, lay: Layering, path: str | P
         c = poly.mean(axis=0)
         ax.annotate(name, c, fontsize=7, ha="center", va="center", zorder=100)
     rp = geo.pin_radius(lk)
+    keep = _keepout(lk)  # the disc the layering keeps clear: hardware and spacer rings
     t = np.linspace(0, 2 * np.pi, 33)
     for p in lay.pins:
         x, y = pose[lk.joint_index(p)]
         hot = mc is not None and mc.pin and p == mc.a
-        ax.plot(
-            x + rp * np.cos(t),
-            y + rp * np.sin(t),
-            color="red" if hot else "black",
-            linewidth=1.5 if hot else 0.7,
-            zorder=90,
-        )
+        for r, style in ((rp, "-"), (keep[p][0], ":")):
+            ax.plot(
+                x + r * np.cos(t),
+                y + r * np.sin(t),
+                linestyle=style,
+                color="red" if hot else "black",
+                linewidth=1.5 if hot else 0.7,
+                zorder=90,
+            )
     for k in range(lay.count):
         ax.plot([], [], color=colours[k], linewidth=8, alpha=0.45, label=f"layer {k}")
     title = f"{lk.name}: {lay.count} layers at sample {s}"

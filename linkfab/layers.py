@@ -561,6 +561,7 @@ def _problem(lk: Linkage, sw: Sweep) -> _Problem:
         np.array([comps.index(c) for c in lk.components_of(p)]) for p in pins
     )
     pinned = {i: c.layer for i, c in enumerate(lk.components.values()) if c.layer is not None}
+    keep = _keepout(lk)
     return _Problem(
         comps,
         np.array(edges, int).reshape(-1, 2),
@@ -570,7 +571,7 @@ def _problem(lk: Linkage, sw: Sweep) -> _Problem:
         np.array(blocks, int).reshape(-1, 2),
         tuple(bwhy),
         MappingProxyType(pinned),
-        tuple(_keepout(lk)[p][1] for p in pins),
+        tuple(keep[p][1] for p in pins),
         np.array(pairs, int).reshape(-1, 2),
         tuple(pwhy),
     )

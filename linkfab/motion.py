@@ -38,6 +38,8 @@ class Motion:
             (computed on first access).
         triangle_joints: the T joints placed by those triangles, in plan order.
         jacobian: ∂x_k/∂x̄_m, shape B + (n, J, 2, J, 2) (numerator layout), or None.
+        t2: t² of each non-rigid triangle, shape B + (T, n): the storage that
+            `triangle_margins` is computed from on first access.
     """
 
     positions: np.ndarray
