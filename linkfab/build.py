@@ -26,7 +26,14 @@ from typing import Any
 
 from .cycle import DEFAULT_MIN_MARGIN
 from .design import Linkage, load
-from .errors import InterferenceError, LayeringError, LinkfabError, LockupError, MarginError
+from .errors import (
+    InterferenceError,
+    LayeringError,
+    LinkfabError,
+    LockupError,
+    MarginError,
+    stage,
+)
 
 CHECK_ERRORS = (LockupError, MarginError, LayeringError, InterferenceError)  # the design fails a check
 
@@ -242,12 +249,16 @@ def _write_all(res: BuildResult, cycle: dict, d: Path) -> dict:
     meshes: dict[str, Any] = {}
     for p in ps:
         sub = "parts" if p.component is not None else "pins"
-        flat = export.flat_solid(p)
-        export.write_step(flat, d / sub / f"{p.name}.step")
-        export.write_stl(flat, d / sub / f"{p.name}.stl")
+        with stage("write", f"{sub}/{p.name}.step"):
+            flat = export.flat_solid(p)
+            export.write_step(flat, d / sub / f"{p.name}.step")
+        with stage("write", f"{sub}/{p.name}.stl"):
+            export.write_stl(flat, d / sub / f"{p.name}.stl")
         part_files[p.name] = f"{sub}/{p.name}"
-    asm = export.assembly(list(ps) + list(ps.fasteners()), lk, res.motion.positions[0], lk.name)
-    export.write_step(asm, d / "assembly.step")
+    with stage("write", "assembly.step"):
+        asm = export.assembly(list(ps) + list(ps.fasteners()), lk, res.motion.positions[0],
+                              lk.name)
+        export.write_step(asm, d / "assembly.step")
     sheets_info = []
     if lk.fabrication.process == "laser":
         (d / "sheets").mkdir()
@@ -256,8 +267,10 @@ def _write_all(res: BuildResult, cycle: dict, d: Path) -> dict:
                 pl.name: export.place_label(pl.profile, export.label_text(ps[pl.name]))
                 for pl in sh.placements
             }
-            export.write_dxf(sh, labels, d / "sheets" / f"sheet-{sh.index}.dxf")
-            export.write_svg(sh, labels, d / "sheets" / f"sheet-{sh.index}.svg")
+            with stage("write", f"sheets/sheet-{sh.index}.dxf"):
+                export.write_dxf(sh, labels, d / "sheets" / f"sheet-{sh.index}.dxf")
+            with stage("write", f"sheets/sheet-{sh.index}.svg"):
+                export.write_svg(sh, labels, d / "sheets" / f"sheet-{sh.index}.svg")
             sheets_info.append(
                 {
                     "file": f"sheets/sheet-{sh.index}",
@@ -272,7 +285,8 @@ def _write_all(res: BuildResult, cycle: dict, d: Path) -> dict:
         for p in ps.flat:
             meshes[p.name] = trimesh.load(d / f"{part_files[p.name]}.stl", force="mesh")
         for sh in res.sheets:
-            export.write_plate_stl(sh, meshes, d / "print" / f"plate-{sh.index}.stl")
+            with stage("write", f"print/plate-{sh.index}.stl"):
+                export.write_plate_stl(sh, meshes, d / "print" / f"plate-{sh.index}.stl")
             sheets_info.append(
                 {
                     "file": f"print/plate-{sh.index}.stl",
@@ -292,6 +306,7 @@ def _write_all(res: BuildResult, cycle: dict, d: Path) -> dict:
 
 def _report(res: BuildResult, cycle: dict, part_files: dict, sheets_info: list) -> dict:
     from . import __version__
+    from .versions import versions
 
     lk, lay, opts = res.linkage, res.layering, res.options
     src = Path(lk.source)
@@ -320,6 +335,7 @@ def _report(res: BuildResult, cycle: dict, part_files: dict, sheets_info: list) 
     inter = res.interference
     return {
         "linkfab": __version__,
+        "versions": versions(),
         "design": {
             "name": lk.name,
             "source": lk.source,
@@ -498,7 +514,8 @@ class _Timer:
         self.progress.update(len(self.times), name)
         t0 = time.perf_counter()
         try:
-            return fn()
+            with stage(name):
+                return fn()
         finally:
             self.times[name] = self.times.get(name, 0.0) + time.perf_counter() - t0
             self.progress.update(len(self.times), name)

@@ -1,8 +1,10 @@
 """The `linkfab` command line: simulate, layers, check, build, edit.
 
-Exit codes: 0 success (cycle complete, nothing collides), 1 the design fails a check
-(locks up, collides, …), 2 bad input or usage. User errors never print a traceback.
-Heavy libraries (build123d, trimesh) are imported only by the commands that need them.
+Exit codes (decided in one place, `errors.exit_code`): 0 success, 1 the design fails a
+check (locks up, collides, …), 2 bad input, usage, or an output that cannot be written,
+3 an internal error inside a dependency (CAD kernel, mesher, …), 130 interrupted. Errors
+are one `linkfab:` line on stderr; `--debug` adds the traceback. Heavy libraries
+(build123d, trimesh) are imported only by the commands that need them.
 """
 
 from __future__ import annotations
@@ -12,41 +14,117 @@ import json
 import os
 import sys
 import tempfile
+import traceback
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from .cycle import DEFAULT_MIN_MARGIN
-from .errors import LinkfabError, LockupError
+from .errors import (
+    EXIT_FAIL,
+    EXIT_INTERNAL,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_USAGE,
+    CheckError,
+    InternalError,
+    LinkfabError,
+    exit_code,
+    stage,
+)
 
-EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
+__all__ = ["EXIT_FAIL", "EXIT_INTERNAL", "EXIT_INTERRUPTED", "EXIT_OK", "EXIT_USAGE", "main"]
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `linkfab` console script; returns the exit code."""
     parser = _parser()
     args = parser.parse_args(argv)
+    if args.version:
+        from .versions import version_text
+
+        print(version_text())
+        return EXIT_OK
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return EXIT_USAGE
+    stdout = sys.stdout
+    sys.stdout = _QuietWhenClosed(stdout)  # `| head`: the files are still written
     try:
         return int(args.func(args))
-    except LockupError as e:
-        print(f"linkfab: {e}", file=sys.stderr)
-        return EXIT_FAIL
-    except LinkfabError as e:
-        print(f"linkfab: error: {e}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("linkfab: interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:  # e.g. `linkfab layers X | head`
-        sys.stderr.close()
-        return EXIT_OK
-    except MemoryError:
-        print("linkfab: error: out of memory (too many samples or poses?)", file=sys.stderr)
-        return EXIT_USAGE
+    except BaseException as e:
+        if isinstance(e, SystemExit):
+            raise
+        return _report(e, debug=args.debug)
+    finally:
+        sys.stdout = stdout
+
+
+def _report(e: BaseException, *, debug: bool) -> int:
+    """Print the one line for exception `e` that ended a command; return its exit code."""
+    code = exit_code(e)
+    if debug:
+        traceback.print_exception(e, file=sys.stderr)
+    if code == EXIT_INTERRUPTED:
+        text = "interrupted"
+    elif isinstance(e, (CheckError, InternalError)):
+        text = str(e)
+    elif isinstance(e, LinkfabError):
+        text = f"error: {e}"
+    elif isinstance(e, MemoryError):
+        text = "error: out of memory (too many samples or poses?)"
+    elif isinstance(e, RecursionError):
+        text = "error: input nested too deeply"
+    elif isinstance(e, OSError):
+        where = f" {e.filename}" if e.filename else ""
+        text = f"error: cannot write{where}: {e.strerror or e}"
+    else:
+        dep = type(e).__module__.split(".")[0]
+        origin = type(e).__name__ if dep in ("builtins", "") else f"{dep} {type(e).__name__}"
+        text = f"internal error: {origin}: {' '.join(str(e).split()) or '(no message)'}"
+    if code == EXIT_INTERNAL and not debug:
+        text += " (run with --debug for the traceback)"
+    try:
+        print(f"linkfab: {text}", file=sys.stderr)
+    except (OSError, ValueError):
+        pass
+    return code
+
+
+class _QuietWhenClosed:
+    """sys.stdout that goes quiet when its reader has gone (a BrokenPipeError), so that
+    `linkfab simulate X --json a.json | head -1` still writes every requested file."""
+
+    def __init__(self, stream):
+        self._stream, self.closed_by_reader = stream, False
+
+    def write(self, text: str) -> int:
+        if not self.closed_by_reader:
+            try:
+                return self._stream.write(text)
+            except BrokenPipeError:
+                self._gone()
+        return len(text)
+
+    def flush(self) -> None:
+        if not self.closed_by_reader:
+            try:
+                self._stream.flush()
+            except BrokenPipeError:
+                self._gone()
+
+    def _gone(self) -> None:
+        self.closed_by_reader = True
+        try:  # point fd 1 at /dev/null so the interpreter's final flush stays silent
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, self._stream.fileno())
+            os.close(devnull)
+        except (OSError, ValueError, AttributeError):
+            pass
+
+    def __getattr__(self, name: str):
+        return getattr(self._stream, name)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -54,7 +132,15 @@ def _parser() -> argparse.ArgumentParser:
         prog="linkfab",
         description="Planar linkage designs to verified, fabricable parts.",
     )
+    p.add_argument("--version", action="store_true",
+                   help="print linkfab's version and those of its CAD and mesh libraries")
+    debug = argparse.ArgumentParser(add_help=False)
+    debug.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help="print the traceback of an internal error")
+    p.add_argument("--debug", action="store_true", help="print the traceback of an internal error")
     sub = p.add_subparsers(metavar="COMMAND")
+    add_parser = sub.add_parser
+    sub.add_parser = lambda *a, **k: add_parser(*a, parents=[debug], **k)  # type: ignore[method-assign]
 
     s = sub.add_parser("simulate", help="evaluate the motion cycle and report it")
     s.add_argument("design", help="design file (.toml)")
@@ -155,7 +241,8 @@ def write_atomic(path: str | Path, write: Callable[[Path], None]) -> None:
     except OSError as e:
         raise LinkfabError(f"cannot write {path}: {e.strerror}") from None
     try:
-        write(Path(tmp))
+        with stage("write", str(path)):
+            write(Path(tmp))
         mask = os.umask(0)
         os.umask(mask)
         os.chmod(tmp, 0o666 & ~mask)  # mkstemp makes it private

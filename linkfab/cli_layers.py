@@ -26,6 +26,7 @@ from .cli import (
 from .design import Linkage
 from .errors import LayeringError
 from .layers import Conflict, Layering, _keepout
+from .motion import Motion
 
 
 def cmd_layers(args: argparse.Namespace) -> int:
@@ -39,6 +40,8 @@ def cmd_layers(args: argparse.Namespace) -> int:
         lay = layers.assign_layers(lk, m)
     except LayeringError as e:
         print(f"linkfab: {e}", file=sys.stderr)
+        if args.plot:  # the picture helps most here: the parts that meet, where they meet
+            write_atomic(args.plot, lambda p, e=e: plot_no_stack(lk, m, e, p))
         return EXIT_FAIL
     print(layers_summary(lk, lay))
     if args.json:
@@ -243,3 +246,125 @@ def plot_layers(lk: Linkage, positions: np.ndarray, lay: Layering, path: str | P
     ax.autoscale_view()
     ax.grid(True, linewidth=0.3)
     fig.savefig(path, format="png")
+
+
+# -- no stack: the parts that meet ---------------------------------------------------------
+
+
+def _shown_conflict(err: LayeringError) -> Conflict | None:
+    """The rule the no-stack plot shows: the first one the error names where two parts
+    meet in the motion (a shared joint only when every rule named is one)."""
+    named = tuple(getattr(err, "conflicts", ()))
+    meet = [c for c in named if c.kind != "joint"]
+    return (meet or list(named) or [None])[0]
+
+
+def _conflict_text(lk: Linkage, c: Conflict) -> str:
+    """'<a> meets <b> at sample k' (or 'share joint J'), as in the error's message."""
+    if c.kind == "joint":
+        return f"{c.a} and {c.b} share joint {c.joint}"
+    if c.b in lk.pins and c.a in lk.pins:
+        return f"the hardware of pins {c.a} and {c.b} meets at sample {c.sample}"
+    who = f"pin {c.a}" if c.pin else c.a
+    return f"{who} meets {c.b} at sample {c.sample}"
+
+
+def no_stack_figure(lk: Linkage, m: Motion, err: LayeringError):
+    """The Figure `plot_no_stack` saves: every part's footprint (and each pin's disc)
+    drawn faintly at the pose where the first rule the error names is broken, and the
+    parts of that rule filled red with their names, under a title "no collision-free
+    stack: <a> meets <b> at sample k". For a pose between two samples (found by the
+    refinement) that pose is simulated at the rule's motor angle.
+
+    Artists of the culprits carry gid "conflict:<part>" (the footprint, or the pin's disc)
+    and "conflict-label:<part>" (their names), and each drawn footprint "part:<name>".
+
+    Args:
+        m: the motion the layering was checked on (unbatched, complete).
+        err: the LayeringError of `layers.assign_layers` (its `conflicts` and `pinned`).
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Circle, Polygon
+
+    from . import geometry as geo
+    from . import motion
+
+    c = _shown_conflict(err)
+    phi = np.asarray(m.angles, float)
+    s = c.sample if c is not None else 0
+    between = c is not None and c.kind != "joint" and not np.isclose(c.angle, phi[s],
+                                                                      rtol=0, atol=1e-12)
+    if between:
+        pose = motion.simulate(lk, angles=[c.angle], strict=True).positions[0]
+    else:
+        pose = np.asarray(m.positions)[s]
+    hot = set() if c is None else {c.b} | ({c.a} if not c.pin else set())
+    hot_pins = set() if c is None else ({c.a} if c.pin else set()) | (
+        {c.b} if c.b in lk.pins else set())
+    hot -= hot_pins
+    pinned = dict(getattr(err, "pinned", {}))
+
+    fig = Figure(figsize=(8, 7), dpi=110)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    for name in lk.components:
+        poly = geo.footprint_outline(lk, name, positions=pose)
+        red = name in hot
+        ax.add_patch(Polygon(
+            poly, closed=True, facecolor="red" if red else "0.75", alpha=0.5 if red else 0.25,
+            edgecolor="darkred" if red else "0.55", linewidth=1.8 if red else 0.6,
+            zorder=10 if red else 1, gid=f"conflict:{name}" if red else f"part:{name}",
+        ))
+        label = name + (f" (pinned: layer {pinned[name]})" if name in pinned else "")
+        ax.annotate(
+            label, poly.mean(axis=0), ha="center", va="center", zorder=100,
+            fontsize=9 if red else 7, color="darkred" if red else "0.45",
+            fontweight="bold" if red else "normal",
+            gid=f"conflict-label:{name}" if red else None,
+        )
+    rp = geo.pin_radius(lk)
+    keep = _keepout(lk)
+    for p in lk.pins:
+        x, y = pose[lk.joint_index(p)]
+        red = p in hot_pins
+        ax.add_patch(Circle((x, y), rp, fill=False, edgecolor="darkred" if red else "0.45",
+                            linewidth=1.2 if red else 0.5, zorder=20 if red else 2))
+        ax.add_patch(Circle(
+            (x, y), keep[p][0], facecolor="red" if red else "none", alpha=0.5 if red else 0.6,
+            edgecolor="darkred" if red else "0.55", linestyle="-" if red else ":",
+            linewidth=1.8 if red else 0.5, zorder=20 if red else 2,
+            gid=f"conflict:{p}" if red else None,
+        ))
+        if red:
+            ax.annotate(f"pin {p}", (x, y), textcoords="offset points", xytext=(0, 12),
+                        ha="center", fontsize=9, color="darkred", fontweight="bold", zorder=100,
+                        gid=f"conflict-label:{p}")
+    if c is None or c.kind == "joint":
+        title = "no collision-free stack" + ("" if c is None else f": {_conflict_text(lk, c)}")
+        sub = f"shown at sample {s} (motor angle {math.degrees(phi[s]):.3f}°)"
+    else:
+        title = f"no collision-free stack: {_conflict_text(lk, c)}"
+        sub = f"motor angle {math.degrees(c.angle):.3f}°"
+        if between:
+            sub += f", between samples {s} and {(s + 1) % len(phi)}"
+        else:
+            sub += f", clearance {c.clearance:.3f} mm"
+    more = len(getattr(err, "conflicts", ())) - 1
+    if more > 0:
+        sub += f"; {more} more rule{'s' if more != 1 else ''} in the message"
+    if pinned:
+        sub += "\npinned: " + ", ".join(f"{k} on layer {v}" for k, v in pinned.items())
+    ax.set_title(f"{lk.name}\n{title}\n{sub}", fontsize=9, color="darkred")
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.grid(True, linewidth=0.3)
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    fig.tight_layout()
+    return fig
+
+
+def plot_no_stack(lk: Linkage, m: Motion, err: LayeringError, path: str | Path) -> None:
+    """PNG of the parts that meet where no stack exists (see `no_stack_figure`)."""
+    no_stack_figure(lk, m, err).savefig(path, format="png")

@@ -1,6 +1,19 @@
-"""The linkfab exception hierarchy: one base, a few subclasses, each naming its culprit."""
+"""The linkfab exception hierarchy: one base, a few subclasses, each naming its culprit,
+and the one policy that maps them to exit codes (`exit_code`).
+
+- `CheckError`: the design fails a check (locks up, too close to singular, no layering,
+  parts collide): exit 1.
+- any other `LinkfabError`: bad input, usage, or an output that cannot be written: exit 2.
+- `InternalError`: an exception from inside a dependency (OCCT, manifold3d, ezdxf,
+  matplotlib, …) that linkfab could not prevent by validating its input: exit 3.
+"""
 
 from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+
+EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
 class LinkfabError(Exception):
@@ -11,7 +24,11 @@ class DesignError(LinkfabError, ValueError):
     """A design file or a Linkage is invalid; the message names the file and the culprit."""
 
 
-class LockupError(DesignError):
+class CheckError(LinkfabError):
+    """The design is well-formed but fails a check before fabrication (exit 1)."""
+
+
+class LockupError(CheckError, DesignError):
     """The motion cycle cannot be completed: a triangle rule fails to close.
 
     Attributes:
@@ -27,11 +44,11 @@ class LockupError(DesignError):
         self.joint = joint
 
 
-class LayeringError(DesignError):
+class LayeringError(CheckError, DesignError):
     """No collision-free stack of layers exists under the design's pinned layers."""
 
 
-class InterferenceError(LinkfabError):
+class InterferenceError(CheckError):
     """Fabricated parts collide somewhere in the motion cycle."""
 
 
@@ -39,7 +56,7 @@ class EditError(DesignError):
     """An edit specification is invalid or cannot be met."""
 
 
-class MarginError(DesignError):
+class MarginError(CheckError, DesignError):
     """The motion cycle passes too close to a singular configuration (|t| → 1).
 
     Attributes:
@@ -52,3 +69,64 @@ class MarginError(DesignError):
         super().__init__(message)
         self.sample, self.angle, self.joint = sample, angle, joint
         self.margin, self.min_margin = margin, min_margin
+
+
+class InternalError(LinkfabError):
+    """An exception raised inside a dependency during a stage of linkfab (exit 3).
+
+    Attributes:
+        stage: the stage that was running ("parts", "write", "interference", …).
+        item: the part or file being processed, or "" when not known.
+        cause: the dependency's exception.
+    """
+
+    def __init__(self, stage: str, item: str, cause: BaseException):
+        self.stage, self.item, self.cause = stage, item, cause
+        words = " ".join(str(cause).split()) or "(no message)"
+        dep = type(cause).__module__.split(".")[0]
+        origin = type(cause).__name__ if dep in ("builtins", "") else f"{dep} {type(cause).__name__}"
+        where = f"{stage}, {item}" if item else stage
+        super().__init__(f"internal error in {where}: {origin}: {words}")
+
+
+def interrupted(exc: BaseException) -> bool:
+    """Whether `exc` is, or was caused by, a KeyboardInterrupt (an extension module's
+    import interrupted by Ctrl-C raises ImportError from it)."""
+    seen: set[int] = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
+
+
+@contextlib.contextmanager
+def stage(name: str, item: str = "") -> Iterator[None]:
+    """Run a block as pipeline stage `name` (working on `item`, a part or a file): an
+    exception from a dependency leaves it as `InternalError(name, item, exc)`. linkfab's
+    own errors, KeyboardInterrupt, MemoryError and OSError (a full disk, a read-only
+    folder: an output that cannot be written) pass unchanged. The innermost stage names
+    the culprit; outer stages let its InternalError through."""
+    try:
+        yield
+    except (LinkfabError, OSError, MemoryError, RecursionError):
+        raise
+    except Exception as e:
+        if interrupted(e):
+            raise KeyboardInterrupt from e
+        raise InternalError(name, item, e) from e
+
+
+def exit_code(exc: BaseException) -> int:
+    """The exit code of the command line for an exception that ended a command."""
+    if interrupted(exc):
+        return EXIT_INTERRUPTED
+    if isinstance(exc, CheckError):
+        return EXIT_FAIL
+    if isinstance(exc, InternalError):
+        return EXIT_INTERNAL
+    if isinstance(exc, (LinkfabError, OSError, MemoryError, RecursionError)):
+        return EXIT_USAGE
+    return EXIT_INTERNAL

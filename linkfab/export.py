@@ -14,7 +14,8 @@ import csv
 import io
 import math
 import re
-from collections.abc import Sequence
+from collections import Counter
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -42,6 +43,12 @@ LAYER_COLOURS = (  # RGB 0..1, one per layer (cycled)
 PIN_COLOUR = (0.75, 0.75, 0.78)
 DXF_LAYERS = {"HOLES": 3, "OUTLINE": 1, "ENGRAVE": 5}  # name -> ACI colour (cut inner first)
 _CHAR_WIDTH = 0.62  # text width per character, in units of the text height
+_LABEL_STEP = 0.1  # mm between clearance samples along a label's line
+MIN_LABEL_HEIGHT = 1.5
+"""Smallest engraved text height (mm). A laser engraves strokes about 0.1-0.2 mm wide
+and the burn blurs their edges, so letters under about 1.5 mm run together on plywood
+or acrylic and cannot be read; a part too small for its label at this height gets no
+label rather than an unreadable one."""
 BOM_COLUMNS = ("part", "kind", "quantity", "material", "thickness", "length", "description")
 
 
@@ -274,9 +281,11 @@ class Label:
     angle: float  # degrees
 
 
-def place_label(prof: Profile, text: str) -> Label:
+def place_label(prof: Profile, text: str, *, min_height: float = MIN_LABEL_HEIGHT) -> Label | None:
     """An engraving label inside a placed profile, clear of its holes: at the candidate
-    point farthest from holes and outline, along the part's long side, sized to fit."""
+    point farthest from holes and outline, along the part's long side (or across it when
+    that fits taller text, as on a ring), as tall as fits. None when `text` does not fit
+    at `min_height` (a part too small for a legible label gets none)."""
     P = np.asarray(prof.points, float)
     hc = [np.asarray(h.center) for h in prof.holes]
     cands = [P.mean(axis=0)] + [(a + b) / 2 for i, a in enumerate(hc) for b in hc[i + 1 :]]
@@ -294,20 +303,69 @@ def place_label(prof: Profile, text: str) -> Label:
     scores = [clearance(q) for q in cands]
     k = int(np.argmax(scores))
     q, c = cands[k], scores[k]
+    h_max = min(0.8 * prof.radius, 1.6 * c)
+    if h_max < min_height or h_max <= 0:
+        return None
     x0, y0, x1, y1 = prof.bounds
-    angle = 0.0 if x1 - x0 >= y1 - y0 else 90.0
-    u = np.array([1.0, 0.0]) if angle == 0.0 else np.array([0.0, 1.0])
-    h0 = h = max(0.5, min(0.8 * prof.radius, 1.6 * c))
-    for _ in range(3):  # text height <-> free run along the text direction at h/2 clearance
-        reach = []
-        for sign in (1.0, -1.0):
-            t = 0.0
-            while t < 500 and clearance(q + sign * (t + 0.2) * u) >= h / 2:
-                t += 0.2
-            reach.append(t)
-        h = max(0.5, min(h0, 0.9 * sum(reach) / (_CHAR_WIDTH * max(1, len(text)))))
-    center = q + u * (reach[0] - reach[1]) / 2
+    along = 0.0 if x1 - x0 >= y1 - y0 else 90.0
+    best: tuple[float, np.ndarray, float] | None = None
+    for angle in (along, 90.0 - along):
+        h, center = _fit_text(clearance, q, c, angle, len(text), h_max, min_height)
+        if best is None or h > best[0] + 1e-6:
+            best = (h, center, angle)
+    assert best is not None
+    h, center, angle = best
+    if h < min_height - 1e-9:
+        return None
     return Label(text, (float(center[0]), float(center[1])), float(h), angle)
+
+
+def _fit_text(
+    clearance, q: np.ndarray, c: float, angle: float, n: int, h_max: float, h_min: float
+) -> tuple[float, np.ndarray]:
+    """The tallest text height h <= h_max for `n` characters through q at `angle` (deg):
+    the text needs a free run of n·_CHAR_WIDTH·h/0.9 along its direction where the
+    clearance is at least h/2; and the run's middle. The clearance is sampled every
+    _LABEL_STEP mm from q both ways (up to the longest run that could be used, or to
+    where it falls below h_min/2), then h is found by bisection (the run only shrinks as
+    h grows)."""
+    u = np.array([1.0, 0.0]) if angle == 0.0 else np.array([0.0, 1.0])
+    n = max(1, n)
+    need = _CHAR_WIDTH * n * h_max / 0.9  # run for the tallest text
+    floor = max(h_min, 0.0) / 2
+    sides = []
+    for sign in (1.0, -1.0):
+        vals = [c]
+        t = _LABEL_STEP
+        while t <= need + _LABEL_STEP:
+            v = clearance(q + sign * t * u)
+            if v < floor or v <= 0:
+                break
+            vals.append(v)
+            t += _LABEL_STEP
+        sides.append(np.minimum.accumulate(np.asarray(vals)))
+
+    def reach(h: float) -> tuple[float, float]:
+        # samples 0..k-1 have clearance >= h/2 (sample 0 is q itself)
+        return tuple(  # type: ignore[return-value]
+            (int(np.count_nonzero(m >= h / 2)) - 1) * _LABEL_STEP for m in sides
+        )
+
+    def fits(h: float) -> bool:
+        return 0.9 * sum(reach(h)) >= _CHAR_WIDTH * n * h
+
+    lo, hi = 0.0, h_max
+    if fits(hi):
+        lo = hi
+    else:
+        for _ in range(40):
+            mid = (lo + hi) / 2
+            if fits(mid):
+                lo = mid
+            else:
+                hi = mid
+    rp, rm = reach(lo)
+    return lo, q + u * (rp - rm) / 2
 
 
 def label_text(part: Part) -> str:
@@ -315,12 +373,56 @@ def label_text(part: Part) -> str:
     return part.joint if part.kind == "spacer" and part.joint else part.name
 
 
+def label_texts(part: Part) -> tuple[str, ...]:
+    """The texts a part may be engraved with, preferred first, each part of its name (so
+    the maker finds it in the BOM's part column): `label_text`; a spacer's name without
+    "spacer-" (its joint and layer, e.g. "O1-2"); the full name."""
+    out = [label_text(part)]
+    if part.kind == "spacer":
+        out.append(part.name.removeprefix("spacer-"))
+    out.append(part.name)
+    return tuple(dict.fromkeys(out))
+
+
+def sheet_labels(
+    sheet: Sheet, parts: Mapping[str, Part] | Iterable[Part]
+) -> dict[str, Label | None]:
+    """The engraving label of every part on a sheet (part name -> Label, None for a part
+    too small for a legible one): legible (at least MIN_LABEL_HEIGHT tall) and unique
+    on the sheet.
+
+    Each part takes the first of its `label_texts` that fits and that no other part on
+    the sheet could carry: its own name always; a shorter text only when it is neither
+    another part's name nor a text of another part (two spacers of one joint are told
+    apart by their layer, "O1-1" and "O1-2", instead of both reading "O1").
+
+    Args:
+        parts: the parts by name (a `PartSet` or a mapping), or any iterable of parts.
+    """
+    by = parts if isinstance(parts, Mapping) else {p.name: p for p in parts}
+    names = {pl.name for pl in sheet.placements}
+    texts = {n: label_texts(by[n]) for n in names}
+    owners = Counter(t for n in names for t in texts[n])
+    out: dict[str, Label | None] = {}
+    for pl in sheet.placements:
+        out[pl.name] = None
+        for t in texts[pl.name]:
+            if t != pl.name and (t in names or owners[t] > 1):
+                continue
+            lb = place_label(pl.profile, t)
+            if lb is not None:
+                out[pl.name] = lb
+                break
+    return out
+
+
 # -- DXF / SVG ---------------------------------------------------------------------------
 
 
-def write_dxf(sheet: Sheet, labels: dict[str, Label], path: Path) -> None:
+def write_dxf(sheet: Sheet, labels: Mapping[str, Label | None], path: Path) -> None:
     """One closed LWPOLYLINE per outline (layer OUTLINE), a CIRCLE per round hole and a
-    closed LWPOLYLINE per D-hole (layer HOLES), a TEXT per part (layer ENGRAVE)."""
+    closed LWPOLYLINE per D-hole (layer HOLES), a TEXT per labelled part (layer ENGRAVE;
+    a part whose label is None or missing gets none)."""
     import ezdxf
     from ezdxf.enums import TextEntityAlignment
 
@@ -340,7 +442,9 @@ def write_dxf(sheet: Sheet, labels: dict[str, Label], path: Path) -> None:
                 msp.add_lwpolyline(
                     _xyb(hole_segments(h)), format="xyb", close=True, dxfattribs={"layer": "HOLES"}
                 )
-        lb = labels[pl.name]
+        lb = labels.get(pl.name)
+        if lb is None:  # too small for a legible label
+            continue
         msp.add_text(
             lb.text, height=lb.height, rotation=lb.angle, dxfattribs={"layer": "ENGRAVE"}
         ).set_placement(lb.at, align=TextEntityAlignment.MIDDLE_CENTER)
@@ -371,9 +475,10 @@ def _xyb(segs: Sequence[Arc | Line]) -> list[tuple[float, float, float]]:
     return clean
 
 
-def write_svg(sheet: Sheet, labels: dict[str, Label], path: Path) -> None:
+def write_svg(sheet: Sheet, labels: Mapping[str, Label | None], path: Path) -> None:
     """The sheet as SVG in mm (y up turned to SVG's y down), Inkscape layers HOLES,
-    OUTLINE and ENGRAVE, outlines and holes as paths with exact arcs."""
+    OUTLINE and ENGRAVE, outlines and holes as paths with exact arcs, a text per labelled
+    part (none where the label is None or missing)."""
     W, H = sheet.size
     g = {"HOLES": [], "OUTLINE": [], "ENGRAVE": []}
     for pl in sheet.placements:
@@ -386,7 +491,9 @@ def write_svg(sheet: Sheet, labels: dict[str, Label], path: Path) -> None:
                 )
             else:
                 g["HOLES"].append(f'<path d="{_svg_path(hole_segments(h), H)}"/>')
-        lb = labels[pl.name]
+        lb = labels.get(pl.name)
+        if lb is None:  # too small for a legible label
+            continue
         x, y = lb.at[0], H - lb.at[1]
         g["ENGRAVE"].append(
             f'<text x="{x:.3f}" y="{y:.3f}" font-size="{lb.height:.3f}" '

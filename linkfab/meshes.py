@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InterferenceError
+from .errors import InterferenceError, stage
 
 # Tessellation: angular deflection (rad) and absolute chordal deflection (mm). A circle
 # of radius r becomes a polygon at most min(LINEAR, r·(1 − cos(ANGULAR/2))) inside it
@@ -79,8 +79,9 @@ def mesh_part(
     if isinstance(solid, m3.Manifold):
         mf, repaired = solid, False
     else:
-        V, F = _triangles(solid, name, angular_tolerance, tolerance)
-        mf, repaired = _to_manifold(V, F, name)
+        with stage("interference", f"part '{name}'"):
+            V, F = _triangles(solid, name, angular_tolerance, tolerance)
+            mf, repaired = _to_manifold(V, F, name)
     mesh = mf.to_mesh64()
     V = np.asarray(mesh.vert_properties, dtype=float)[:, :3].copy()
     F = np.asarray(mesh.tri_verts, dtype=np.int64).copy()
@@ -156,60 +157,39 @@ def _triangles(solid: Any, name: str, ang: float, lin: float) -> tuple[np.ndarra
 def _to_manifold(V: np.ndarray, F: np.ndarray, name: str) -> tuple[Any, bool]:
     """A Manifold from a triangle soup: merged directly, else repaired with trimesh
     (merge vertices, drop degenerate and duplicate faces, close holes, fix winding)."""
-    import manifold3d as m3
-
     mf = _manifold(V, F, merge=True)
-    if mf.status() == m3.Error.NoError and mf.volume() > 0:
+    if mf is not None and mf.volume() > 0:
         return mf, False
     import trimesh
 
     tm = trimesh.Trimesh(V, F, process=True, validate=True)
-    try:
-        trimesh.repair.fill_holes(tm)
-    except ImportError:  # trimesh's hole filling needs networkx: close simple loops here
-        tm = trimesh.Trimesh(tm.vertices, np.vstack([tm.faces, _hole_fans(tm.faces)]),
-                             process=True, validate=True)
+    trimesh.repair.fill_holes(tm)  # (these two need networkx, a dependency of linkfab)
     trimesh.repair.fix_normals(tm)
-    mf = _manifold(tm.vertices, tm.faces, merge=False)
-    if not tm.is_watertight or mf.status() != m3.Error.NoError or not mf.volume() > 0:
+    mf = _manifold(tm.vertices, tm.faces, merge=False) if len(tm.faces) else None
+    if not tm.is_watertight or mf is None or not mf.volume() > 0:
         raise InterferenceError(f"part '{name}': its tessellation is not a closed manifold, "
                                 "even after repair")
     return mf, True
 
 
 def _manifold(V: np.ndarray, F: np.ndarray, merge: bool) -> Any:
+    """The Manifold of a triangle mesh, or None when manifold3d refuses it. manifold3d 3.x
+    returns an object whose `status()` names the error; 4.x raises `ManifoldError`: both
+    conventions end here in None, so the caller's repair path runs under either."""
     import manifold3d as m3
 
     mesh = m3.Mesh64(vert_properties=np.ascontiguousarray(V, dtype=float),
                      tri_verts=np.ascontiguousarray(F, dtype=np.uint64))
     if merge:
         mesh.merge()  # tessellations repeat the vertices of shared edges per face
-    return m3.Manifold(mesh)
-
-
-def _hole_fans(F: np.ndarray) -> np.ndarray:
-    """Triangles closing every simple loop of boundary edges (edges of one face only),
-    as fans, wound against the loop so the surface stays oriented; shape (T, 3)."""
-    half = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    key = {tuple(e) for e in half.tolist()}
-    nxt: dict[int, int] = {}
-    for u, v in half.tolist():
-        if (v, u) not in key:
-            if u in nxt:
-                return np.zeros((0, 3), dtype=np.int64)  # not a simple loop: give up
-            nxt[u] = v
-    out = []
-    while nxt:
-        start = next(iter(nxt))
-        loop = [start]
-        while True:
-            v = nxt.pop(loop[-1], None)
-            if v is None or v == start:
-                break
-            loop.append(v)
-        if v == start and len(loop) >= 3:
-            out += [(loop[0], loop[k + 1], loop[k]) for k in range(1, len(loop) - 1)]
-    return np.array(out, dtype=np.int64).reshape(-1, 3)
+    refused = getattr(m3, "ManifoldError", None)
+    try:
+        mf = m3.Manifold(mesh)
+    except Exception as e:
+        if refused is not None and isinstance(e, refused):
+            return None
+        raise
+    return mf if mf.status() == m3.Error.NoError else None
 
 
 def _hull(V: np.ndarray) -> np.ndarray:

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from .design import Fabrication, Linkage
-from .errors import DesignError
+from .errors import DesignError, stage
 from .geometry import convex_hull, point_segment_distance
 from .hardware import bolt_length, fastener
 
@@ -613,7 +613,8 @@ def _flat_part(
     import build123d as bd
 
     z0, z1 = layer_z(fab, layer)
-    solid = bd.Pos(0, 0, z0) * bd.extrude(prof.face(), fab.thickness)
+    with stage("parts", f"part '{name}'"):
+        solid = bd.Pos(0, 0, z0) * bd.extrude(prof.face(), fab.thickness)
     solid.label = name
     return Part(
         name=name,
@@ -634,7 +635,8 @@ def _cylinder(x: float, y: float, z0: float, z1: float, r: float, label: str) ->
     import build123d as bd
 
     align = (bd.Align.CENTER, bd.Align.CENTER, bd.Align.MIN)
-    s = bd.Pos(x, y, z0) * bd.Cylinder(r, z1 - z0, align=align)
+    with stage("parts", f"part '{label}'"):
+        s = bd.Pos(x, y, z0) * bd.Cylinder(r, z1 - z0, align=align)
     s.label = label
     return s
 

@@ -4,20 +4,20 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 
 from .design import Linkage
 from .geometry import convex_hull
 from .motion import Motion
+from .plan import plan
 
 
 def draw_linkage(ax, lk: Linkage, pos: np.ndarray, *, color=None, alpha=1.0, label=None,
                  ls: str = "-") -> None:
     """Draw the components of `lk` with joint positions `pos` (J, 2) on axes `ax`: bars
     as thick lines, plates as their filled convex hull, motors as squares."""
-    import matplotlib.pyplot as plt
-
-    cmap = plt.get_cmap("tab10")
+    cmap = matplotlib.colormaps["tab10"]
     for ci, c in enumerate(lk.components.values()):
         idx = [lk.joint_index(j) for j in c.joints]
         p = pos[idx]
@@ -37,26 +37,69 @@ def draw_linkage(ax, lk: Linkage, pos: np.ndarray, *, color=None, alpha=1.0, lab
         ax.plot(*pos[k], "s", ms=8, mfc="none", mec="k", alpha=alpha)
 
 
-def plot_motion(lk: Linkage, m: Motion, path: str | Path) -> None:
-    """PNG of the linkage at sample 0 with the paths of its trace joints."""
-    import matplotlib
+def lockup(lk: Linkage, m: Motion) -> tuple[int, int | None, tuple[str, ...]] | None:
+    """Where a single design's motion locks up, or None when the cycle completes.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Returns:
+        (sample, shown, joints): the first invalid sample i; the last valid sample before
+        it, i − 1 (None when i = 0); and the joints that cannot be
+        placed there: the triangles that fail to close from placed sources (the cause,
+        not the joints placed from them), in plan order.
+    """
+    if m.complete:
+        return None
+    i = int(np.argmin(m.valid))
+    shown = i - 1 if i > 0 else None
+    ok = np.isfinite(m.positions[i]).all(axis=-1)
+    roots = tuple(
+        lk.joint_names[s.joint]
+        for s in plan(lk).triangles
+        if not ok[s.joint] and all(ok[q] for q in s.sources)
+    )
+    if not roots:  # placed, but a redundant length fails (over-constrained): name the joints
+        roots = tuple(n for n, good in zip(lk.joint_names, ok) if not good)
+    return i, shown, roots
 
-    fig, ax = plt.subplots(figsize=(7, 6), dpi=110)
-    draw_linkage(ax, lk, m.positions[0])
+
+def motion_figure(lk: Linkage, m: Motion):
+    """The Figure `plot_motion` saves: the linkage with the paths of its trace joints, at
+    sample 0 when the cycle completes; when it locks up, at the last valid sample before
+    the lock-up, with each joint that cannot be placed marked by a red X (gid "lockup")
+    labelled "<joint>: cannot be placed at sample k"."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7, 6), dpi=110)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    lock = lockup(lk, m)
+    if lock is None:
+        pose = m.positions[0]
+    else:
+        i, shown, failed = lock
+        pose = m.positions[shown] if shown is not None else lk.initial
+    draw_linkage(ax, lk, pose)
+    dark2 = matplotlib.colormaps["Dark2"]
     for ti, t in enumerate(lk.motion.trace):
         p = m.joint(t)
-        ax.plot(p[:, 0], p[:, 1], "--", lw=1.3, color=plt.get_cmap("Dark2")(ti % 8),
-                label=f"path of {t}")
+        ax.plot(p[:, 0], p[:, 1], "--", lw=1.3, color=dark2(ti % 8), label=f"path of {t}")
     for k, n in enumerate(lk.joint_names):
-        ax.annotate(n, m.positions[0, k], textcoords="offset points", xytext=(4, 4), fontsize=8)
-    if not m.complete:
-        i = int(np.argmin(m.valid))
-        ax.set_title(f"{lk.name}: locks up at sample {i}", color="red")
-    else:
+        ax.annotate(n, pose[k], textcoords="offset points", xytext=(4, 4), fontsize=8)
+    if lock is None:
         ax.set_title(f"{lk.name}: {m.samples} samples, min margin {np.nanmin(m.margin):.3f}")
+    else:
+        deg = np.degrees(m.angles[i])
+        where = (f"last valid pose: sample {shown} ({np.degrees(m.angles[shown]):.1f}°)"
+                 if shown is not None else "no valid sample before it: design pose shown")
+        ax.set_title(f"{lk.name}: locks up at sample {i} ({deg:.1f}°)\n{where}", color="red",
+                     fontsize=10)
+        for n in failed:
+            x, y = pose[lk.joint_index(n)]
+            ax.plot(x, y, "x", color="red", ms=16, mew=3, zorder=50, gid="lockup")
+            ax.annotate(f"{n}: cannot be placed at sample {i}", (x, y), textcoords="offset points",
+                        xytext=(10, -14), fontsize=9, color="red", fontweight="bold", zorder=51,
+                        gid="lockup",
+                        bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "red", "alpha": 0.85})
     ax.set_aspect("equal")
     ax.grid(alpha=0.3)
     ax.set_xlabel("x [mm]")
@@ -64,5 +107,10 @@ def plot_motion(lk: Linkage, m: Motion, path: str | Path) -> None:
     if lk.motion.trace:
         ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, format="png")
-    plt.close(fig)
+    return fig
+
+
+def plot_motion(lk: Linkage, m: Motion, path: str | Path) -> None:
+    """PNG of the linkage with the paths of its trace joints (see `motion_figure`: sample
+    0, or the last valid pose and the joint that fails when the cycle locks up)."""
+    motion_figure(lk, m).savefig(path, format="png")

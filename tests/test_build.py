@@ -23,7 +23,13 @@ from test_parts import concave_cylinders
 
 B = importlib.import_module("linkfab.build")  # the module (linkfab.build is the function)
 from linkfab.cli import main
-from linkfab.errors import InterferenceError, LayeringError, LinkfabError, LockupError
+from linkfab.errors import (
+    InterferenceError,
+    InternalError,
+    LayeringError,
+    LinkfabError,
+    LockupError,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 FIX = Path(__file__).parent / "fixtures"
@@ -282,7 +288,8 @@ def test_a_failure_while_writing_leaves_no_folder(tmp_path, monkeypatch):
 
     monkeypatch.setattr(X, "write_svg", broken)
     out = tmp_path / "deep" / "x"
-    with pytest.raises(RuntimeError, match="disk full"):
+    with pytest.raises(InternalError,
+                       match=r"internal error in write, sheets/sheet-1.svg: RuntimeError: disk full"):
         B.build(FOURBAR, out, progress=False, no_check=True)
     assert not out.exists() and not leftovers(tmp_path, "x")
 
