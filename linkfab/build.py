@@ -9,13 +9,9 @@ so a failed build never leaves a half-written folder.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
-import os
-import shutil
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -24,6 +20,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from . import outdir
 from .cycle import DEFAULT_MIN_MARGIN
 from .design import Linkage, load
 from .errors import (
@@ -32,6 +29,7 @@ from .errors import (
     LinkfabError,
     LockupError,
     MarginError,
+    OutputError,
     stage,
 )
 
@@ -135,12 +133,14 @@ def build(linkage: Linkage | str | Path, out_dir: str | Path, **options: Any) ->
     except TypeError as e:
         raise LinkfabError(f"build: {e}") from None
     out = Path(out_dir)
-    _check_replaceable(out)
+    outdir.check_replaceable(out)
     n = len(STAGES) - (1 if opts.no_check else 0)
     timer = _Timer(_Progress.make(opts.progress, f"build {_stem(linkage)}", n))
     try:
-        lk = timer("load", lambda: linkage if isinstance(linkage, Linkage) else load(linkage))
-        res = stages(lk, out, opts, timer)
+        with outdir.locked(out):
+            outdir.check_replaceable(out)
+            lk = timer("load", lambda: linkage if isinstance(linkage, Linkage) else load(linkage))
+            res = stages(lk, out, opts, timer)
         return replace(res, timings=dict(timer.times))
     finally:
         timer.progress.close()
@@ -228,7 +228,7 @@ def _interference(res: BuildResult) -> Any:
 def _write(res: BuildResult, cycle: dict, timer: _Timer) -> BuildResult:
     """Write every file into a staging folder, then rename it to `res.out_dir`."""
     t0 = time.perf_counter()
-    with _Staging(res.out_dir) as tmp:
+    with outdir.Staging(res.out_dir) as tmp:
         rep = _write_all(res, cycle, tmp)
         timer.progress.close()
         times = {**timer.times, "write": time.perf_counter() - t0}
@@ -263,10 +263,7 @@ def _write_all(res: BuildResult, cycle: dict, d: Path) -> dict:
     if lk.fabrication.process == "laser":
         (d / "sheets").mkdir()
         for sh in res.sheets:
-            labels = {
-                pl.name: export.place_label(pl.profile, export.label_text(ps[pl.name]))
-                for pl in sh.placements
-            }
+            labels = export.sheet_labels(sh, ps)
             with stage("write", f"sheets/sheet-{sh.index}.dxf"):
                 export.write_dxf(sh, labels, d / "sheets" / f"sheet-{sh.index}.dxf")
             with stage("write", f"sheets/sheet-{sh.index}.svg"):
@@ -297,7 +294,7 @@ def _write_all(res: BuildResult, cycle: dict, d: Path) -> dict:
     (d / "bom.csv").write_text(export.bom_csv(ps), encoding="utf-8")
     rep = _report(res, cycle, part_files, sheets_info)
     rep["files"] = {
-        str(f.relative_to(d)): {"sha256": _sha256(f), "bytes": f.stat().st_size}
+        str(f.relative_to(d)): {"sha256": outdir.sha256(f), "bytes": f.stat().st_size}
         for f in sorted(d.rglob("*"))
         if f.is_file()
     }
@@ -309,7 +306,6 @@ def _report(res: BuildResult, cycle: dict, part_files: dict, sheets_info: list) 
     from .versions import versions
 
     lk, lay, opts = res.linkage, res.layering, res.options
-    src = Path(lk.source)
     fab = asdict(lk.fabrication)
     kerf = lk.fabrication.kerf if opts.kerf is None else opts.kerf
     parts = []
@@ -339,7 +335,7 @@ def _report(res: BuildResult, cycle: dict, part_files: dict, sheets_info: list) 
         "design": {
             "name": lk.name,
             "source": lk.source,
-            "sha256": _sha256(src) if src.is_file() else None,
+            "sha256": lk.source_sha256,
             "joints": len(lk.joint_names),
             "components": len(lk.components),
         },
@@ -371,98 +367,6 @@ def _report(res: BuildResult, cycle: dict, part_files: dict, sheets_info: list) 
             else {"checked": False, "reason": "--no-check"}
         ),
     }
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-# -- atomic output folder -----------------------------------------------------------------
-
-
-def _earlier_build(out: Path) -> set[str] | None:
-    """The files of the linkfab build in folder `out` (from its report.json), or None."""
-    try:
-        rep = json.loads((out / "report.json").read_text(encoding="utf-8"))
-        return set(rep["files"]) | {"report.json"} if "linkfab" in rep else None
-    except (OSError, ValueError, TypeError, KeyError):
-        return None
-
-
-def _check_replaceable(out: Path) -> None:
-    """An existing output folder is replaced only if it is empty or an earlier build that
-    holds nothing but its own files (a user's file inside it is never deleted silently)."""
-    if out.exists() and not out.is_dir():
-        raise LinkfabError(f"output {out} exists and is not a folder")
-    for p in out.parents:
-        if p.exists() and not p.is_dir():
-            raise LinkfabError(f"output {out}: {p} is a file, not a folder")
-    if out.is_dir() and any(out.iterdir()):
-        files = _earlier_build(out)
-        if files is None:
-            raise LinkfabError(
-                f"output folder {out} exists and is not a linkfab build (no report.json); "
-                "remove it or choose another folder"
-            )
-        extra = sorted(
-            str(p.relative_to(out)) for p in out.rglob("*")
-            if p.is_file() and str(p.relative_to(out)) not in files
-        )
-        if extra:
-            raise LinkfabError(
-                f"output folder {out} is an earlier build but also holds {extra[0]!r}"
-                f"{f' and {len(extra) - 1} more file(s)' if len(extra) > 1 else ''} that the "
-                "build did not write; move them away or choose another folder"
-            )
-
-
-class _Staging:
-    """A temporary folder beside `out`, renamed to `out` on success, removed on failure."""
-
-    def __init__(self, out: Path):
-        self.out = out.resolve()
-
-    def __enter__(self) -> Path:
-        base = self.out.parent
-        while not base.exists():
-            base = base.parent
-        try:
-            self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.tmp-", dir=base))
-            os.chmod(self.tmp, 0o777 & ~_umask())  # mkdtemp makes it private
-        except OSError as e:
-            raise LinkfabError(f"cannot write the output folder {self.out}: {e.strerror}") from None
-        return self.tmp
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is not None:
-            shutil.rmtree(self.tmp, ignore_errors=True)
-            return
-        try:
-            _check_replaceable(self.out)
-            self.out.parent.mkdir(parents=True, exist_ok=True)
-            if self.out.exists():
-                old = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.old-", dir=self.out.parent))
-                os.rename(self.out, old / "x")
-                os.rename(self.tmp, self.out)
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                os.rename(self.tmp, self.out)
-        except OSError as e:
-            shutil.rmtree(self.tmp, ignore_errors=True)
-            raise LinkfabError(f"cannot write the output folder {self.out}: {e.strerror}") from None
-        except BaseException:
-            shutil.rmtree(self.tmp, ignore_errors=True)
-            raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 # -- timing and progress ------------------------------------------------------------------
@@ -589,6 +493,7 @@ def build_many(
         raise LinkfabError(f"build_many: {e}") from None
     seen: dict[str, Path] = {}
     for p in paths:
+        outdir.check_stem(p.stem, p)
         if p.stem in seen:
             raise LinkfabError(
                 f"designs {seen[p.stem]} and {p} would both build into "
@@ -652,6 +557,8 @@ def _batch_one(design: str, out_dir: str, kw: dict) -> BatchItem:
         res = build(design, out_dir, **kw)
     except CHECK_ERRORS as e:
         return _failed((design, out_dir), f"refused: {e}", time.perf_counter() - t0)
+    except OutputError as e:  # the folder is not ours to clear: leave it as it is
+        return _failed((design, out_dir), f"error: {e}", time.perf_counter() - t0, remove=False)
     except LinkfabError as e:
         return _failed((design, out_dir), f"error: {e}", time.perf_counter() - t0)
     except Exception as e:  # noqa: BLE001 - an internal error must not stop the batch
@@ -670,14 +577,13 @@ def _batch_one(design: str, out_dir: str, kw: dict) -> BatchItem:
     )
 
 
-def _failed(task: Sequence, reason: str, seconds: float) -> BatchItem:
-    out = Path(task[1])
-    if _earlier_build(out) is not None:  # never leave an outdated build looking current
-        try:
-            shutil.rmtree(out)
-            reason += " (its earlier build in this folder was removed)"
-        except OSError:
-            reason += " (its earlier build in this folder could not be removed)"
+def _failed(task: Sequence, reason: str, seconds: float, *, remove: bool = True) -> BatchItem:
+    """The item of a design that failed. Unless the failure is its output folder itself,
+    the files of its earlier build there are removed (never leave an outdated build
+    looking current), but only those that build wrote and nobody changed since."""
+    note = outdir.remove_earlier_build(Path(task[1])) if remove else ""
+    if note:
+        reason += f" ({note})"
     return BatchItem(
         str(task[0]), str(task[1]), "failed", None, None, seconds, " ".join(reason.split())
     )

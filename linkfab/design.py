@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from .errors import DesignError
-from .tomlio import ErrorAt, no_unknown, number, parse, read_text
+from .tomlio import ErrorAt, no_unknown, number, parse, read_source
 
 FORMAT = 1
 NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
@@ -117,6 +117,7 @@ class Linkage:
         motion: the [motion] settings with defaults filled in.
         fabrication: the [fabrication] settings with defaults filled in.
         source: the file the design was read from ("<string>" when parsed from text).
+        source_sha256: the sha256 of that file's bytes as read by `load` (None otherwise).
     """
 
     name: str
@@ -127,6 +128,7 @@ class Linkage:
     motion: MotionSettings = field(default_factory=MotionSettings)
     fabrication: Fabrication = field(default_factory=Fabrication)
     source: str = "<string>"
+    source_sha256: str | None = None
 
     def __post_init__(self) -> None:
         arr = np.array(self.initial, dtype=float, copy=True)
@@ -162,8 +164,9 @@ class Linkage:
         return tuple(c.name for c in self.components.values() if joint in c.joints)
 
     def replace(self, **changes: Any) -> Linkage:
-        """A new Linkage with some attributes changed (e.g. ``initial=``), re-validated."""
-        new = replace(self, **changes)
+        """A new Linkage with some attributes changed (e.g. ``initial=``), re-validated; it
+        is no longer the file it was read from, so its `source_sha256` is dropped."""
+        new = replace(self, **{"source_sha256": None, **changes})
         _validate(new)
         return new
 
@@ -243,7 +246,8 @@ def load(path: str | Path) -> Linkage:
     Raises:
         DesignError: naming the file and the culprit (joint, component, key, TOML line).
     """
-    return loads(read_text(path, "design", DesignError), source=str(path))
+    text, digest = read_source(path, "design", DesignError)
+    return replace(loads(text, source=str(path)), source_sha256=digest)
 
 
 def loads(text: str, source: str = "<string>") -> Linkage:

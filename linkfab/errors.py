@@ -24,6 +24,10 @@ class DesignError(LinkfabError, ValueError):
     """A design file or a Linkage is invalid; the message names the file and the culprit."""
 
 
+class OutputError(LinkfabError):
+    """An output folder or file that cannot or may not be written (exit 2)."""
+
+
 class CheckError(LinkfabError):
     """The design is well-formed but fails a check before fabrication (exit 1)."""
 

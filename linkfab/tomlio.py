@@ -3,6 +3,7 @@ file and the culprit. Shared by `design` and `edit`."""
 
 from __future__ import annotations
 
+import hashlib
 import math
 import tomllib
 from collections.abc import Mapping
@@ -22,15 +23,37 @@ class ErrorAt:
         raise self.error(f"{self.source}: {msg}")
 
 
-def read_text(path: str | Path, kind: str, error: type[DesignError]) -> str:
-    """The text of the `kind` file ("design", "edit") at `path`."""
+MAX_FILE_BYTES = 16 * 1024 * 1024
+"""The largest input file read (a design or spec is a few kB; a 200k-angle profile ~3 MB)."""
+
+
+def read_source(path: str | Path, kind: str, error: type[DesignError]) -> tuple[str, str]:
+    """(text, sha256 of the bytes) of the `kind` file ("design", "edit") at `path`, read
+    once (the hash is of what was read, whatever happens to the file later). UTF-8, with
+    or without a byte-order mark; at most MAX_FILE_BYTES (so /dev/zero is refused)."""
     path = Path(path)
     try:
-        return path.read_text(encoding="utf-8")
+        with open(path, "rb") as f:
+            data = f.read(MAX_FILE_BYTES + 1)
     except FileNotFoundError:
         raise error(f"{path}: no such {kind} file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise error(f"{path}: cannot read {kind} file ({e})") from None
+    except IsADirectoryError:
+        raise error(f"{path}: is a folder, not a {kind} file") from None
+    except OSError as e:
+        raise error(f"{path}: cannot read {kind} file ({e.strerror or e})") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise error(f"{path}: larger than {MAX_FILE_BYTES // 2**20} MB: not a {kind} file")
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise error(f"{path}: cannot read {kind} file: not UTF-8 text ({e.reason} at byte "
+                    f"{e.start})") from None
+    return text, hashlib.sha256(data).hexdigest()
+
+
+def read_text(path: str | Path, kind: str, error: type[DesignError]) -> str:
+    """The text of the `kind` file at `path` (see `read_source`)."""
+    return read_source(path, kind, error)[0]
 
 
 def parse(text: str, source: str, error: type[DesignError]) -> dict:
@@ -39,6 +62,8 @@ def parse(text: str, source: str, error: type[DesignError]) -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise error(f"{source}: malformed TOML: {e}") from None
+    except RecursionError:
+        raise error(f"{source}: malformed TOML: arrays or tables nested too deeply") from None
 
 
 def no_unknown(err: ErrorAt, table: Mapping[str, Any], allowed: set[str], where: str) -> None:
@@ -52,6 +77,11 @@ def number(err: ErrorAt, v: Any, what: str) -> float:
     """A finite int or float (not a bool) as float."""
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         err(f"{what} must be a number, got {v!r}")
-    if not math.isfinite(v):
+    try:
+        f = float(v)
+    except OverflowError:
+        err(f"{what} is too large for a number of linkfab, got an integer of "
+            f"{len(str(abs(v)))} digits")
+    if not math.isfinite(f):
         err(f"{what} must be finite, got {v!r}")
-    return float(v)
+    return f
