@@ -22,6 +22,26 @@ from .tomlio import ErrorAt, no_unknown, number, parse, read_source
 FORMAT = 1
 NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
 
+# Sane ranges: numbers outside them are refused with the key named (README "Limits").
+# They keep every accepted design within what the CAD kernel, the checks and memory can
+# do: a part's file name fits the file system, and no evaluation overflows.
+MAX_NAME = 64  # characters of a joint or component name (it names files: parts/<name>.step)
+MAX_TITLE = 200  # characters of the design's `name`
+MAX_JOINTS = 200
+MAX_COMPONENTS = 200
+MAX_COORD = 1e5  # mm: |x|, |y| of a joint (100 m)
+MAX_SAMPLES = 100_000  # samples (or angles) of a cycle
+MAX_ANGLE = 1e6  # degrees in an angles profile
+MAX_SPEED = 1000.0  # |speed| of a motor (turns per cycle)
+FAB_RANGES = {  # key: (lowest, highest) in mm, inclusive
+    "thickness": (0.1, 100.0),
+    "bar_width": (0.5, 1000.0),
+    "pin_diameter": (0.5, 100.0),
+    "clearance": (-10.0, 10.0),
+    "layer_gap": (0.0, 100.0),
+    "kerf": (0.0, 5.0),
+}
+
 _TOP_KEYS = {"format", "name", "joints", "components", "motors", "motion", "fabrication"}
 _COMPONENT_KEYS = {"joints", "fixed", "layer"}
 _MOTOR_KEYS = {"joint", "drives", "direction", "speed", "phase"}
@@ -270,18 +290,23 @@ def from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Linkage:
         err("missing required key 'name'")
     if not isinstance(data["name"], str):
         err("'name' must be a string")
+    if len(data["name"]) > MAX_TITLE:
+        err(f"'name' has {len(data['name'])} characters; at most {MAX_TITLE} are allowed")
 
     joints = data.get("joints")
     if not isinstance(joints, Mapping) or not joints:
         err("missing or empty [joints] table")
     names: list[str] = []
     coords: list[tuple[float, float]] = []
+    if len(joints) > MAX_JOINTS:
+        err(f"[joints] lists {len(joints)} joints; at most {MAX_JOINTS} are allowed")
     for n, v in joints.items():
-        if not NAME_RE.match(n):
-            err(f"joint '{n}': names may contain only letters, digits, '_' and '-'")
+        _check_name(err, n, "joint")
         if isinstance(v, Mapping) or not isinstance(v, list) or len(v) != 2:
-            err(f"joint '{n}': expected coordinates [x, y], got {v!r}")
+            err(f"joint '{n}': expected coordinates [x, y], got {_short(v)}")
         xy = tuple(number(err, c, f"joint '{n}' coordinate") for c in v)
+        if max(abs(c) for c in xy) > MAX_COORD:
+            err(f"joint '{n}': coordinates {list(xy)} are outside ±{MAX_COORD:g} mm")
         names.append(n)
         coords.append(xy)  # type: ignore[arg-type]
 
@@ -289,7 +314,11 @@ def from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Linkage:
     if not isinstance(comps_raw, Mapping) or not comps_raw:
         err("missing or empty [components] table")
     components: dict[str, Component] = {}
+    if len(comps_raw) > MAX_COMPONENTS:
+        err(f"[components] lists {len(comps_raw)} components; at most {MAX_COMPONENTS} are "
+            "allowed")
     for cname, c in comps_raw.items():
+        _check_name(err, cname, "component")
         if not isinstance(c, Mapping):
             err(f"component '{cname}': expected a table [components.{cname}]")
         no_unknown(err, c, _COMPONENT_KEYS, f"component '{cname}'")
@@ -320,6 +349,8 @@ def from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Linkage:
         if direction not in ("ccw", "cw"):
             err(f"{where}: direction must be \"ccw\" or \"cw\", got {direction!r}")
         speed = number(err, m.get("speed", 1.0), f"{where} speed")
+        if abs(speed) > MAX_SPEED:
+            err(f"{where}: speed {speed:g} is outside ±{MAX_SPEED:g} turns per cycle")
         phase = number(err, m.get("phase", 0.0), f"{where} phase")
         motors.append(Motor(m["joint"], m["drives"], direction, speed, phase))
 
@@ -338,6 +369,31 @@ def from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Linkage:
     )
     _validate(linkage)
     return linkage
+
+
+def whole_turns(speed: float) -> bool:
+    """Whether a motor of this speed turns a whole, non-zero number of times per uniform
+    cycle."""
+    return round(speed) != 0 and abs(speed - round(speed)) <= 1e-9
+
+
+def _check_name(err: ErrorAt, name: str, what: str) -> None:
+    """Joint names: letters, digits, '_' and '-'. Component names: any text that is not
+    blank (they are sanitised into file names). Both at most MAX_NAME characters."""
+    if len(name) > MAX_NAME:
+        err(f"{what} '{name[:20]}…': the name has {len(name)} characters; at most "
+            f"{MAX_NAME} are allowed (it names files)")
+    if what == "component":
+        if not name.strip() or not name.isprintable():
+            err(f"component {name!r}: a component name must be printable and not blank")
+    elif not NAME_RE.match(name):
+        err(f"{what} '{name}': names may contain only letters, digits, '_' and '-'")
+
+
+def _short(v: Any) -> str:
+    """repr of a value from a file, cut to 60 characters (a value may be huge)."""
+    r = repr(v)
+    return r if len(r) <= 60 else r[:57] + "..."
 
 
 def _default_trace(names: list[str], components: Mapping[str, Component]) -> tuple[str, ...]:
@@ -361,10 +417,20 @@ def _motion(err: ErrorAt, m: Any) -> MotionSettings:
         a = m["angles"]
         if not isinstance(a, list) or not a:
             err("[motion] 'angles' must be a non-empty list of angles in degrees")
+        if len(a) < 2:
+            err("[motion] 'angles' lists one angle: a motion profile needs at least 2 (the "
+                "motor must move); for a uniform cycle give samples instead")
+        if len(a) > MAX_SAMPLES:
+            err(f"[motion] 'angles' lists {len(a)} angles; at most {MAX_SAMPLES} are allowed")
         angles = tuple(number(err, v, f"[motion] angles[{i}]") for i, v in enumerate(a))
+        big = next((i for i, v in enumerate(angles) if abs(v) > MAX_ANGLE), None)
+        if big is not None:
+            err(f"[motion] angles[{big}] = {angles[big]:g} is outside ±{MAX_ANGLE:g} degrees")
     samples = m.get("samples", len(angles) if angles is not None else 360)
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
-        err(f"[motion] 'samples' must be a positive integer, got {samples!r}")
+        err(f"[motion] 'samples' must be a positive integer, got {_short(samples)}")
+    if samples > MAX_SAMPLES:
+        err(f"[motion] samples = {samples}: at most {MAX_SAMPLES} are allowed")
     if angles is not None and samples != len(angles):
         err(f"[motion] samples = {samples} but 'angles' lists {len(angles)} angles")
     trace = m.get("trace", [])
@@ -386,6 +452,9 @@ def _fabrication(err: ErrorAt, f: Any) -> Fabrication:
             values[k] = v
         else:
             values[k] = number(err, v, f"[fabrication] {k}")
+            lo, hi = FAB_RANGES[k]
+            if not lo <= values[k] <= hi:
+                err(f"[fabrication] {k} = {values[k]:g} is outside the range {lo:g}..{hi:g} mm")
     fab = Fabrication(**values)
     for k in ("thickness", "bar_width", "pin_diameter"):
         if getattr(fab, k) <= 0:
@@ -457,6 +526,10 @@ def _validate(lk: Linkage) -> None:
         driven.add(m.drives)
         if m.speed == 0:
             err(f"{where}: speed must be non-zero")
+        if lk.motion.angles is None and not whole_turns(m.speed):
+            err(f"{where}: speed {m.speed:g} does not make a whole number of turns per cycle "
+                "of the uniform profile, so the last sample does not lead back to the first; "
+                "use an integer speed or an explicit [motion] angles profile")
     seen_t: set[str] = set()
     for t in lk.motion.trace:
         if t not in known:

@@ -58,6 +58,7 @@ from types import MappingProxyType
 import numpy as np
 
 from . import geometry as geo
+from .cycle import check_between
 from .design import Linkage
 from .errors import DesignError, LayeringError, LockupError
 from .hardware import keepout_layers, keepout_radius
@@ -88,7 +89,7 @@ from .layers_solve import (  # noqa: F401  (solver internals, re-exported for te
     _turn_bolts,
     _violations,
 )
-from .motion import Motion, simulate
+from .motion import Motion, closing_step, simulate
 
 MAX_DEPTH = 10  # bisections of a sampling step (1/1024 of it) before giving up on a pair
 
@@ -228,8 +229,8 @@ def assign_layers(linkage: Linkage, motion: Motion | None = None) -> Layering:
             rules that cannot all hold together.
         DesignError: `motion` is batched, incomplete, or not a motion of `linkage`.
     """
-    phi, pos = _motion_arrays(linkage, motion)
-    sw = sweep(linkage, phi, pos)
+    phi, pos, closing = _motion_arrays(linkage, motion)
+    sw = sweep(linkage, phi, pos, closing)
     prob = _problem(linkage, sw)
     try:
         sol = _solve(prob)
@@ -242,7 +243,8 @@ def assign_layers(linkage: Linkage, motion: Motion | None = None) -> Layering:
     return _layering(linkage, pos, phi, sw, turned, sol, heads_down, directions)
 
 
-def _motion_arrays(lk: Linkage, motion: Motion | None) -> tuple[np.ndarray, np.ndarray]:
+def _motion_arrays(lk: Linkage, motion: Motion | None) -> tuple[np.ndarray, np.ndarray,
+                                                                 float | None]:
     if motion is None:
         motion = simulate(lk, strict=True)
     pos = np.asarray(motion.positions, float)
@@ -259,7 +261,8 @@ def _motion_arrays(lk: Linkage, motion: Motion | None) -> tuple[np.ndarray, np.n
     scale = 1.0 + float(np.abs(pos).max())
     if not np.allclose(check, pos[0], rtol=0, atol=1e-6 * scale):
         raise DesignError(f"{lk.source}: the motion given is not a motion of this linkage")
-    return phi, pos
+    check_between(lk, motion)  # the sweep covers the continuous motion: it must exist
+    return phi, pos, motion.closing
 
 
 # -- parts and the swept-clearance check ---------------------------------------------------
@@ -355,24 +358,6 @@ def _pairs(lk: Linkage, C: int):
     return np.array(qa, int), np.array(qb, int), tuple(joint_pairs)
 
 
-def _wrap_step(lk: Linkage, phi: np.ndarray) -> float | None:
-    """The motor-angle step from the last sample back to the first when the profile is a
-    closed cycle, else None. Closed: the profile returns to its start within its largest
-    step (e.g. a swing 0 → 45° → −45° → 0), or, when every motor speed is an integer (the
-    pose is 2π-periodic), it does so modulo a full turn (e.g. uniform samples 2πi/n)."""
-    if len(phi) < 2 or not lk.motors:
-        return None
-    big = float(np.abs(np.diff(phi)).max()) * (1 + 1e-9) + 1e-12
-    raw = float(phi[0] - phi[-1])
-    if 0 < abs(raw) <= big:
-        return raw
-    if all(abs(m.speed - round(m.speed)) <= 1e-9 for m in lk.motors):
-        d = (raw + np.pi) % (2 * np.pi) - np.pi
-        if 0 < abs(d) <= big:
-            return float(d)
-    return None
-
-
 def _distance(pos, s, a, b, hulls, sizes, radius) -> np.ndarray:
     """Signed clearance of pairs (a[m], b[m]) in poses pos[s[m]], shape (M,), computed
     per group of equal hull sizes (no padding cost)."""
@@ -389,13 +374,17 @@ def _distance(pos, s, a, b, hulls, sizes, radius) -> np.ndarray:
     return out
 
 
-def sweep(linkage: Linkage, phi: np.ndarray, positions: np.ndarray) -> Sweep:
+def sweep(linkage: Linkage, phi: np.ndarray, positions: np.ndarray,
+          closing: float | None | str = "auto") -> Sweep:
     """Check every relevant pair of parts over the continuous motion (module docstring).
 
     Args:
         linkage: the design.
         phi: motor profile of the samples, radians, shape (n,).
         positions: the poses, shape (n, J, 2) (`Motion.positions` of one design).
+        closing: the step of φ from the last sample back to the first (`Motion.closing`),
+            None for an open profile; "auto": as `simulate` finds it for the design's
+            own profile kind.
     Returns:
         The Sweep (conflicts and clearance bounds per pair).
     Raises:
@@ -406,7 +395,9 @@ def sweep(linkage: Linkage, phi: np.ndarray, positions: np.ndarray) -> Sweep:
     qa, qb, joint_pairs = _pairs(lk, C)
     Q, n = len(qa), len(phi)
     pos = np.asarray(positions, float)
-    wrap = _wrap_step(lk, phi)
+    if isinstance(closing, str):
+        closing = closing_step(lk, phi, uniform=lk.motion.angles is None)
+    wrap = closing
     closed = wrap is not None
     K = n if closed else max(n - 1, 0)
     i0 = np.arange(K)

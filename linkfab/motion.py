@@ -7,12 +7,13 @@ is over the plan's steps (one per joint). The derivative of each rule sits besid
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
 
-from .design import Linkage
+from .design import MAX_COORD, MAX_SAMPLES, Linkage, whole_turns
 from .errors import DesignError, LockupError
 from .plan import Plan, Step, plan
 
@@ -40,6 +41,9 @@ class Motion:
         jacobian: ∂x_k/∂x̄_m, shape B + (n, J, 2, J, 2) (numerator layout), or None.
         t2: t² of each non-rigid triangle, shape B + (T, n): the storage that
             `triangle_margins` is computed from on first access.
+        closing: the step of φ from the last sample back to the first (radians) when the
+            profile is a closed cycle, else None: 2π/n for a uniform profile (2π for one
+            sample: a whole turn), the swing back for an explicit one (`closing_step`).
     """
 
     positions: np.ndarray
@@ -50,6 +54,7 @@ class Motion:
     triangle_joints: tuple[str, ...]
     jacobian: np.ndarray | None = None
     t2: np.ndarray = field(default=None, repr=False)  # t² of each triangle, B + (T, n)
+    closing: float | None = None
 
     @cached_property
     def triangle_margins(self) -> np.ndarray:
@@ -88,12 +93,51 @@ def motor_profile(linkage: Linkage, samples: int | None = None, angles=None) -> 
             )
         if phi.size == 0 or not np.all(np.isfinite(phi)):
             raise DesignError(f"{linkage.source}: angles must be a non-empty list of finite radians")
+        if phi.size > MAX_SAMPLES:
+            raise DesignError(f"{linkage.source}: angles has {phi.size} entries: at most "
+                              f"{MAX_SAMPLES} are allowed")
         return phi
     if samples is not None:
-        if isinstance(samples, bool) or int(samples) != samples or samples < 1:
+        try:
+            whole = not isinstance(samples, bool) and int(samples) == samples and samples >= 1
+        except (OverflowError, ValueError, TypeError):
+            whole = False
+        if not whole:
             raise DesignError(f"{linkage.source}: samples must be a positive integer, got {samples!r}")
+        if samples > MAX_SAMPLES:
+            raise DesignError(f"{linkage.source}: samples = {samples}: at most {MAX_SAMPLES} "
+                              "are allowed")
+        for i, m in enumerate(linkage.motors):
+            if not whole_turns(m.speed):
+                raise DesignError(
+                    f"{linkage.source}: motor #{i + 1} on '{m.joint}': speed {m.speed:g} does "
+                    "not make a whole number of turns per uniform cycle")
         return np.arange(int(samples)) * (2.0 * np.pi / int(samples))
     return linkage.motion.phi()
+
+
+def closing_step(linkage: Linkage, phi: np.ndarray, uniform: bool) -> float | None:
+    """The step of φ from the last sample back to the first when the profile is a closed
+    cycle, else None. A uniform profile always closes forward by 2π/n (its motors make
+    whole turns). An explicit profile closes when it returns to its start within its
+    largest step (a swing 0 → 45° → −45° → 0) or, when every motor speed is an integer
+    (the pose is 2π-periodic), does so modulo a full turn."""
+    n = len(phi)
+    if not linkage.motors or n == 0:
+        return None
+    if uniform:
+        return 2.0 * math.pi / n
+    if n < 2:
+        return None
+    big = float(np.abs(np.diff(phi)).max()) * (1 + 1e-9) + 1e-12
+    raw = float(phi[0] - phi[-1])
+    if 0 < abs(raw) <= big:
+        return raw
+    if all(whole_turns(m.speed) for m in linkage.motors):
+        d = (raw + math.pi) % (2 * math.pi) - math.pi
+        if 0 < abs(d) <= big:
+            return float(d)
+    return None
 
 
 def simulate(
@@ -132,8 +176,11 @@ def simulate(
         raise DesignError(
             f"{linkage.source}: initial must have shape (..., {J}, 2), got {xbar.shape}"
         )
-    if initial is not None and not np.all(np.isfinite(xbar)):
-        raise DesignError(f"{linkage.source}: initial contains non-finite coordinates")
+    if initial is not None and not np.all(np.abs(xbar) <= MAX_COORD):  # NaN fails too
+        where = np.argwhere(~(np.abs(xbar) <= MAX_COORD))[0]
+        raise DesignError(
+            f"{linkage.source}: initial: joint '{linkage.joint_names[where[-2]]}' has a "
+            f"coordinate {xbar[tuple(where)]!r} that is not finite or outside ±{MAX_COORD:g} mm")
     n = phi.shape[0]
     out = _Out(xbar.shape[:-2], n, J, len(pl.triangles), derivatives)
     consts = _step_constants(linkage, pl, xbar, initial is None)
@@ -156,7 +203,8 @@ def simulate(
             _evaluate(pl, consts, turned, rots, sl, out)
     if pl.redundant:
         _check_redundant(linkage, pl, xbar, out, strict)
-    return out.motion(linkage, pl, phi, strict, consts[-1])
+    return out.motion(linkage, pl, phi, strict, consts[-1],
+                      closing_step(linkage, phi, uniform))
 
 
 def _check_redundant(lk: Linkage, pl: Plan, xbar: np.ndarray, out: _Out, strict: bool) -> None:
@@ -211,7 +259,8 @@ class _Out:
         f = self.fail[..., sl]
         f[np.broadcast_to(bad, f.shape) & (f < 0)] = k
 
-    def motion(self, lk: Linkage, pl: Plan, phi: np.ndarray, strict: bool, inv_a2) -> Motion:
+    def motion(self, lk: Linkage, pl: Plan, phi: np.ndarray, strict: bool, inv_a2,
+               closing: float | None) -> Motion:
         names = lk.joint_names
         valid = np.ones(self.batch + (self.n,), bool) if self.fail is None else self.fail < 0
         if self.tm.shape[-2]:  # p² → t² = p²/l̄_ik²; margin = 1 − max |t|, one sqrt
@@ -247,6 +296,7 @@ class _Out:
             triangle_joints=tuple(names[s.joint] for s in pl.triangles),
             jacobian=None if self.jac is None else _jacobian_view(self.jac),
             t2=self.tm,
+            closing=closing,
         )
 
 
@@ -274,7 +324,7 @@ def _rotation(m, phi: np.ndarray, uniform: bool, scale=1.0) -> np.ndarray:
     entries (two correctly rounded factors: error of a few ulp, exact at φ = 0), which is
     an order of magnitude cheaper than n calls of cos and sin; the scale goes into the
     smaller table."""
-    phase = np.radians(m.phase)
+    phase = np.radians(math.fmod(m.phase, 360.0))  # phase = 1e20 turns as its reduced value
     n = phi.shape[0]
     if not uniform or n < 1024:
         th = phi if (m.sign, m.speed, phase) == (1, 1.0, 0.0) else m.sign * (m.speed * phi + phase)

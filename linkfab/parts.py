@@ -160,6 +160,12 @@ class Profile:
             return [Arc((float(P[0, 0]), float(P[0, 1])), r, 0.0, 2 * math.pi)]
         d = np.roll(P, -1, axis=0) - P  # edge i: P[i] -> P[i+1]
         out_angle = np.arctan2(-d[:, 0], d[:, 1])  # outward normal (dy, -dx) of edge i
+        turn = (out_angle - np.roll(out_angle, 1)) % (2 * math.pi)
+        flat = (turn < 1e-9) | (turn > 2 * math.pi - 1e-9)  # a vertex on a straight edge
+        if flat.any() and (~flat).sum() >= 2:  # (no arc of zero sweep: the kernel refuses it)
+            P, K = P[~flat], int((~flat).sum())
+            d = np.roll(P, -1, axis=0) - P
+            out_angle = np.arctan2(-d[:, 0], d[:, 1])
         segs: list[Arc | Line] = []
         for i in range(K):
             a_in = out_angle[i - 1]  # normal of the edge arriving at vertex i
