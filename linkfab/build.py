@@ -351,7 +351,10 @@ def _report(res: BuildResult, cycle: dict, part_files: dict, sheets_info: list) 
         "cycle": cycle,
         "layering": {
             "count": int(lay.count),
-            "optimal": bool(getattr(lay, "optimal", False)),
+            "optimal": bool(lay.optimal),
+            "directions_optimal": bool(lay.directions_optimal),
+            "span_optimal": bool(lay.span_optimal),
+            "proof": lay.proof,
             "layer": {c: int(v) for c, v in lay.layer.items()},
             "pins": {j: [int(a), int(b)] for j, (a, b) in dict(getattr(lay, "pins", {})).items()},
             "hardware_layers": {j: {"below": int(a), "above": int(b)}
@@ -520,7 +523,9 @@ def build_many(
         bar.update(len(tasks), "done")
     finally:
         bar.close()
-    return [r for r in results if r is not None]
+    items = [r for r in results if r is not None]
+    write_batch_log(items, out)
+    return items
 
 
 def _run_parallel(tasks: list, jobs: int, results: list, bar: _Progress) -> None:
@@ -589,6 +594,30 @@ def _failed(task: Sequence, reason: str, seconds: float, *, remove: bool = True)
     )
 
 
+REASON_WIDTH = 72  # characters of a failure's reason in the summary table
+
+
+def _short_reason(reason: str) -> str:
+    """The first clause of a reason, on one line, at most REASON_WIDTH characters."""
+    text = " ".join(reason.split())
+    return text if len(text) <= REASON_WIDTH else text[: REASON_WIDTH - 1] + "…"
+
+
+def failure_details(items: Sequence[BatchItem]) -> str:
+    """The whole reason of every failed design, one paragraph each (after the table)."""
+    return "\n".join(f"{it.design}: {it.reason}" for it in items if not it.ok)
+
+
+def write_batch_log(items: Sequence[BatchItem], out_dir: str | Path) -> Path:
+    """OUT/batch.log: the summary table, then each failure's whole reason."""
+    from .cli import write_text_atomic
+
+    path = Path(out_dir) / "batch.log"
+    details = failure_details(items)
+    write_text_atomic(path, summary_table(items) + ("\n\n" + details if details else "") + "\n")
+    return path
+
+
 def summary_table(items: Sequence[BatchItem]) -> str:
     """The batch summary: design, status, layers, parts, time, reason."""
     head = ("design", "status", "layers", "parts", "time", "reason")
@@ -599,7 +628,7 @@ def summary_table(items: Sequence[BatchItem]) -> str:
             "-" if it.layers is None else str(it.layers),
             "-" if it.parts is None else str(it.parts),
             f"{it.seconds:.1f} s",
-            it.reason,
+            _short_reason(it.reason),
         )
         for it in items
     ]

@@ -9,8 +9,17 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
-from .build import CHECK_ERRORS, BuildOptions, build, build_many, summary_table, timings_text
+from .build import (
+    CHECK_ERRORS,
+    BuildOptions,
+    build,
+    build_many,
+    failure_details,
+    summary_table,
+    timings_text,
+)
 from .cli import EXIT_FAIL, EXIT_OK
 
 
@@ -44,6 +53,10 @@ def cmd_build(args: argparse.Namespace) -> int:
         return EXIT_OK
     items = build_many(args.designs, args.out, jobs=args.jobs, **kw)
     print(summary_table(items))
+    details = failure_details(items)
+    if details:
+        print(details, file=sys.stderr)
+        print(f"(also in {Path(args.out) / 'batch.log'})", file=sys.stderr)
     if args.verbose:
         for it in items:
             if it.timings:
@@ -79,7 +92,7 @@ def _verified(res) -> str:
     if mm:
         parts[0] += f" (min margin {mm['value']:.3f} at sample {mm['sample']}, joint {mm['joint']})"
     lay = res.layering
-    parts.append(f"{lay.count} layers{' (proven minimal)' if lay.optimal else ''}")
+    parts.append(f"{lay.count} layers ({lay.proof})")
     rep = res.interference
     if rep is None:
         parts.append("3D check skipped (--no-check)")

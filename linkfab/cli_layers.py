@@ -61,8 +61,7 @@ def _pin_z(lay: Layering, span: tuple[int, int]) -> tuple[float, float]:
 
 def layers_summary(lk: Linkage, lay: Layering) -> str:
     """The human-readable report printed by `linkfab layers`."""
-    proven = ("NOT proven minimal (search timed out)" if not lay.optimal else "proven minimal"
-              if lay.directions_optimal else "proven minimal for these bolt directions")
+    proven = lay.proof
     sproven = "proven minimal" if lay.span_optimal else "not proven minimal"
     out = [
         (f"{lk.name}: {lay.count} layer{'s' if lay.count != 1 else ''} ({proven}), "

@@ -710,6 +710,9 @@ class EditReport:
         raise KeyError(name)
 
 
+DECIMALS = 6  # edited coordinates are rounded to 1e-6 mm: a file a person can read
+
+
 @dataclass(frozen=True, eq=False)
 class EditResult:
     """The outcome of `edit`.
@@ -909,8 +912,10 @@ def _edit(linkage: Linkage, spec: EditSpec, jacobian: str) -> EditResult:
                 weight[t.name] = weight.get(t.name, 1.0) * 10.0
     _, z, cur = best
 
-    # 3. the edited design, measured by its own simulation.
-    new = linkage.replace(initial=pb.design(z))
+    # 3. the edited design, at 1e-6 mm (what its file says), measured by its own simulation.
+    z = z.copy()
+    z[: pb.nf] = np.round(z[: pb.nf], DECIMALS)
+    new = linkage.replace(initial=np.round(pb.design(z), DECIMALS))
     motion = simulate(new, strict=False)
     if not motion.complete:  # pragma: no cover (its own plan places joints otherwise)
         z, fraction, pb = pb.z_original.copy(), 0.0, pb.at_fraction(0.0)
@@ -918,7 +923,7 @@ def _edit(linkage: Linkage, spec: EditSpec, jacobian: str) -> EditResult:
     m_opt = pb.simulate(z)
     after = _report(pb, z, m_opt)
     unmet = [t for t in after.terms if t.goal and not t.met]
-    consistent = motion.complete and np.allclose(motion.positions, m_opt.positions, atol=1e-6)
+    consistent = motion.complete and np.allclose(motion.positions, m_opt.positions, atol=1e-5)
     blocked = _blocked(cur, z) if unmet else None
     at_margin = blocked is not None or fraction < 1.0
     parts = []

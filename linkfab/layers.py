@@ -201,6 +201,14 @@ class Layering:
     refined: int
 
     @property
+    def proof(self) -> str:
+        """What is proven of `count`, in the words every command prints."""
+        if not self.optimal:
+            return "NOT proven minimal (search timed out)"
+        return ("proven minimal" if self.directions_optimal
+                else "proven minimal for these bolt directions")
+
+    @property
     def layers(self) -> tuple[tuple[str, ...], ...]:
         """Components on each layer 0..count-1, in file order."""
         return tuple(

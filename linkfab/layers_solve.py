@@ -706,7 +706,9 @@ def _order_milp(
             return False, None
         same_side([(a, b) for a in A_ for b in B_])
     nv = len(col)
-    A = coo_array((vals, (rows, cols)), shape=(r, nv)).tocsr()
+    A = coo_array((np.asarray(vals, float), (np.asarray(rows, np.int32),
+                                              np.asarray(cols, np.int32))), shape=(r, nv)).tocsr()
+    A.indices, A.indptr = A.indices.astype(np.int32), A.indptr.astype(np.int32)  # scipy < 1.15
     res = milp(
         np.zeros(nv),
         integrality=np.ones(nv),

@@ -14,9 +14,12 @@ from .plan import plan
 def trace_stats(m: Motion, joint: str) -> dict:
     """Bounding box and stride of one joint's path (a single design).
 
-    The stride is the horizontal extent of the stretch of path within
-    max(0.5 mm, 5 % of the path height) of its lowest point: the ground-contact stretch of
-    a walking foot.
+    The stride is the horizontal extent of the ground phase: the stretch of path within
+    max(0.5 mm, 5 % of the path height) of its lowest point, as a walking foot touches
+    the ground. A path has a ground phase when that stretch lasts at least 10 % of the
+    cycle, covers at least a quarter of the path's width (and 1 mm), and the path lifts
+    off it by more than twice the band; otherwise (a straight-line or rocking trace) the
+    stride is None: it would measure nothing.
     """
     p = m.joint(joint)
     ok = np.all(np.isfinite(p), axis=-1)
@@ -24,12 +27,15 @@ def trace_stats(m: Motion, joint: str) -> dict:
     if len(p) == 0:
         return {"joint": joint, "bbox": None, "stride": None}
     lo, hi = p.min(axis=0), p.max(axis=0)
-    band = max(0.5, 0.05 * float(hi[1] - lo[1]))
-    low = p[p[:, 1] <= lo[1] + band]
+    width, height = float(hi[0] - lo[0]), float(hi[1] - lo[1])
+    band = max(0.5, 0.05 * height)
+    low = p[:, 1] <= lo[1] + band
+    stride = float(p[low, 0].max() - p[low, 0].min())
+    ground = (low.mean() >= 0.1 and stride >= max(1.0, 0.25 * width) and height > 2 * band)
     return {
         "joint": joint,
         "bbox": {"min": lo.tolist(), "max": hi.tolist(), "size": (hi - lo).tolist()},
-        "stride": float(low[:, 0].max() - low[:, 0].min()),
+        "stride": stride if ground else None,
     }
 
 
@@ -92,7 +98,8 @@ def simulate_summary(lk: Linkage, m: Motion) -> str:
         (x0, y0), (x1, y1) = t["bbox"]["min"], t["bbox"]["max"]
         lines.append(
             f"  trace {t['joint']}: x [{x0:.2f}, {x1:.2f}]  y [{y0:.2f}, {y1:.2f}]  "
-            f"size {x1 - x0:.2f} x {y1 - y0:.2f} mm  stride {t['stride']:.2f} mm"
+            f"size {x1 - x0:.2f} x {y1 - y0:.2f} mm"
+            + ("" if t["stride"] is None else f"  stride {t['stride']:.2f} mm (ground phase)")
         )
     return "\n".join(lines)
 
