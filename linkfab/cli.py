@@ -12,8 +12,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 import tempfile
+import threading
 import traceback
 from collections.abc import Callable
 from pathlib import Path
@@ -26,11 +28,13 @@ from .errors import (
     EXIT_INTERNAL,
     EXIT_INTERRUPTED,
     EXIT_OK,
+    EXIT_TERMINATED,
     EXIT_USAGE,
     CheckError,
     InternalError,
     LinkfabError,
     exit_code,
+    on_sigterm,
     stage,
 )
 
@@ -51,6 +55,8 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     stdout = sys.stdout
     sys.stdout = _QuietWhenClosed(stdout)  # `| head`: the files are still written
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, on_sigterm)  # cleans up like Ctrl-C
     try:
         return int(args.func(args))
     except BaseException as e:
@@ -66,7 +72,9 @@ def _report(e: BaseException, *, debug: bool) -> int:
     code = exit_code(e)
     if debug:
         traceback.print_exception(e, file=sys.stderr)
-    if code == EXIT_INTERRUPTED:
+    if code == EXIT_TERMINATED:
+        text = "terminated"
+    elif code == EXIT_INTERRUPTED:
         text = "interrupted"
     elif isinstance(e, (CheckError, InternalError)):
         text = str(e)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Iterator
 
-EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 3, 130, 143
 
 
 class LinkfabError(Exception):
@@ -93,6 +93,15 @@ class InternalError(LinkfabError):
         super().__init__(f"internal error in {where}: {origin}: {words}")
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM: stop like Ctrl-C (staging folders removed, earlier builds intact)."""
+
+
+def on_sigterm(signum, frame) -> None:
+    """The SIGTERM handler of the command line: raise Terminated where the program is."""
+    raise Terminated()
+
+
 def interrupted(exc: BaseException) -> bool:
     """Whether `exc` is, or was caused by, a KeyboardInterrupt (an extension module's
     import interrupted by Ctrl-C raises ImportError from it)."""
@@ -125,6 +134,8 @@ def stage(name: str, item: str = "") -> Iterator[None]:
 
 def exit_code(exc: BaseException) -> int:
     """The exit code of the command line for an exception that ended a command."""
+    if isinstance(exc, Terminated):
+        return EXIT_TERMINATED
     if interrupted(exc):
         return EXIT_INTERRUPTED
     if isinstance(exc, CheckError):
