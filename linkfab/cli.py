@@ -189,6 +189,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--spec", required=True, metavar="EDITS.toml", help="edit specification")
     s.add_argument("-o", "--out", required=True, metavar="NEW.toml", help="edited design file")
     s.add_argument("--plot", metavar="FILE.png", help="overlay old and new linkage")
+    s.add_argument("--in-place", action="store_true",
+                   help="allow -o to be the design file itself (a failed edit never is)")
     s.set_defaults(func=_lazy("edit"))
     return p
 

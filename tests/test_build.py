@@ -403,7 +403,7 @@ def test_build_many_builds_the_rest_and_names_the_broken(tmp_path):
     assert "locks up" in items[1].reason and "build-lockup.toml" in items[1].reason
     assert "build-bad.toml" in items[2].reason and "'Z'" in items[2].reason
     built = sorted(p.name for p in (tmp_path / "out").iterdir())
-    assert built == ["build-fourbar", "build-fourbar-fdm"]
+    assert built == ["batch.log", "build-fourbar", "build-fourbar-fdm"]
     for it in (items[0], items[3]):
         rep = json.loads((Path(it.out_dir) / "report.json").read_text())
         assert it.parts == len(rep["parts"]) and it.layers == rep["layering"]["count"]

@@ -26,7 +26,7 @@ from linkfab.meshes import mesh_part
 ROOT = Path(__file__).resolve().parents[1]
 FOURBAR = ROOT / "tests" / "fixtures" / "build-fourbar.toml"
 STRANDBEEST = ROOT / "designs" / "strandbeest-3leg.toml"
-LINKFAB = [sys.executable, "-m", "linkfab.cli"]
+LINKFAB = [str(Path(sys.executable).with_name("linkfab"))]  # the console script
 
 
 def _cube_soup(flip: bool = False, drop: bool = False) -> trimesh.Trimesh:
@@ -158,15 +158,13 @@ def test_ctrl_c_anywhere_says_interrupted_and_keeps_the_earlier_build(tmp_path):
         p.send_signal(signal.SIGINT)
         _, err = p.communicate(timeout=120)
         codes.add(p.returncode)
-        if p.returncode == 0:  # finished before the signal: a complete new build
-            assert err == ""
-        else:
-            assert p.returncode == 130 and err == "linkfab: interrupted\n", err
         now = _tree_hashes(out)
-        assert set(now) == set(before)
-        assert {k: v for k, v in now.items() if k != "report.json"
-                and not k.endswith((".step",))} == {
-            k: v for k, v in before.items() if k != "report.json" and not k.endswith(".step")}
+        if p.returncode == 0:  # finished before the signal: a complete new build
+            assert err == "" and set(now) == set(before)
+            before = now
+        else:  # the earlier build, byte for byte
+            assert p.returncode == 130 and err == "linkfab: interrupted\n", err
+            assert now == before
         assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
     assert 130 in codes
 
