@@ -11,13 +11,16 @@ from .design import Component, Fabrication, Linkage, MotionSettings, Motor, load
 from .edit import EditProblem, EditResult, edit
 from .edit_spec import EditSpec, read_spec
 from .errors import (
+    CheckError,
     DesignError,
     EditError,
     InterferenceError,
+    InternalError,
     LayeringError,
     LinkfabError,
     LockupError,
     MarginError,
+    OutputError,
 )
 from .interference import Collision, InterferenceReport, PairResult, check_interference
 from .layers import Clearance, Conflict, Layering, assign_layers
@@ -30,6 +33,7 @@ __all__ = [
     "BatchItem",
     "BuildOptions",
     "BuildResult",
+    "CheckError",
     "Clearance",
     "Collision",
     "Component",
@@ -42,6 +46,7 @@ __all__ = [
     "Fabrication",
     "InterferenceError",
     "InterferenceReport",
+    "InternalError",
     "Layering",
     "LayeringError",
     "Linkage",
@@ -51,6 +56,7 @@ __all__ = [
     "Motion",
     "MotionSettings",
     "Motor",
+    "OutputError",
     "PairResult",
     "Plan",
     "Step",

@@ -48,7 +48,7 @@ from .edit_spec import (  # noqa: F401  (re-exported: the spec is part of the ed
     read_spec,
     spec_from_dict,
 )
-from .errors import EditError
+from .errors import DesignError, EditError
 from .motion import Motion, simulate
 from .plan import plan
 
@@ -63,6 +63,19 @@ BARRIER_WEIGHT = 1.0  # μ of the margin barrier
 BLOCK_STEP = 0.05  # mm: a goal step this short that breaks the margin means "at the margin"
 FLOOR_FRACTION = 0.9  # floor = min(margin, 0.9 × the design's margin) when it starts below
 MOVE_FRACTIONS = (1.0, 0.75, 0.5, 0.25, 0.125, 1 / 16, 1 / 32, 1 / 64)
+# Parts: the pin holes of two joints of one component must not overlap and must leave a
+# web of material between them, PART_WEB hole diameters wide. So two joints of a component
+# stay at least (1 + PART_WEB) × hole_diameter apart (6.4 mm with the default 3 mm pins,
+# 0.2 mm clearance); a part the design already has shorter than that may not get shorter.
+PART_WEB = 1.0
+PART_TOLERANCE = 1e-5  # mm: rounding the edited coordinates to 1e-6 mm stays within this
+
+
+def min_part_length(linkage: Linkage) -> float:
+    """The shortest distance (mm) the editor allows between two joints of one component:
+    two pin holes (`fabrication.hole_diameter`) and a web of PART_WEB hole diameters."""
+    return (1.0 + PART_WEB) * linkage.fabrication.hole_diameter
+
 
 # -- the least-squares problem ---------------------------------------------------------
 
@@ -104,9 +117,15 @@ class Term:
     met: bool
     goal: bool = True
     unit: str = "mm"  # "mm", "" (margin, safeguards) or "ratio" (shrinking enclosure)
+    detail: str = ""  # "parts": the shortest part, e.g. "part 'crank' (O-A)"
 
     def describe(self) -> str:
         """E.g. "target[1] G off by 0.8 mm (tolerance 0.01 mm)"."""
+        if self.kind == "parts":
+            return (
+                f"{self.detail} is {self.value:.4g} mm long, shorter than {self.limit:g} mm "
+                "(its two pin holes and the web between them): a degenerate part"
+            )
         if self.kind == "margin":
             return f"{self.name} {self.value:.4f} below {self.limit:g}"
         if self.unit == "ratio":
@@ -116,6 +135,8 @@ class Term:
     def limit_text(self) -> str:
         if self.kind == "margin":
             return f">= {self.limit:g}"
+        if self.kind == "parts":
+            return f">= {self.limit:g} mm"
         if self.unit == "ratio":
             return f"<= {self.limit:g} (area ratio)"
         return f"<= {self.limit:g} mm"
@@ -137,6 +158,10 @@ class EditProblem:
         free: indices of the joints whose x̄ are variables, shape (F,).
         moved: indices of the dragged joints; fraction: how far along their drag (0..1).
         floor: the margin the solver never reaches; limit: the requested margin.
+        parts: (component, joint a, joint b) of every pair of joints of one component
+            that the edit can move apart or together; part_limit: the shortest each may
+            become (`min_part_length`, or its length in the design if that is shorter).
+            A candidate with a shorter part is broken, like one below the margin floor.
         blocks: the named terms, in row order; R rows, V variables.
     """
 
@@ -188,6 +213,7 @@ class EditProblem:
             raise EditError(
                 f"{src}: no joint may move ([limits] free is empty and nothing is moved)"
             )
+        self._parts(src)
         self.nf = 2 * len(self.free)
         self.shrink = spec.enclosure is not None and spec.enclosure.shrink is not None
         self.V = self.nf + (4 if self.shrink else 0)
@@ -336,6 +362,57 @@ class EditProblem:
         self.shift = {b.name: np.zeros(b.rows.stop - b.rows.start) for b in blocks if b.constraint}
         self.z_original = self.variables(linkage.initial)
 
+    def _parts(self, src: str) -> None:
+        """The part-length guard (see `parts`), and the refusal of drags that put a joint
+        onto (or too close to) a joint of one of its components that cannot move away."""
+        lk, names = self.linkage, self.linkage.joint_names
+        self.min_part = min_part_length(lk)
+        var = set(self.free.tolist()) | set(self.moved.tolist())
+        parts, limits = [], []
+        for c in lk.components.values():
+            idx = [lk.joint_index(j) for j in c.joints]
+            for a, i in enumerate(idx):
+                for j in idx[a + 1 :]:
+                    if i in var or j in var:
+                        L = float(np.linalg.norm(lk.initial[i] - lk.initial[j]))
+                        parts.append((c.name, i, j))
+                        limits.append(min(self.min_part, L))
+        self.parts = tuple(parts)
+        self.part_limit = np.array(limits, float)
+        self.part_a = np.array([p[1] for p in parts], int)
+        self.part_b = np.array([p[2] for p in parts], int)
+        where_to = {int(k): self.move_to[a] for a, k in enumerate(self.moved)}
+        free = set(self.free.tolist())
+        for a, mv in enumerate(self.spec.moves):
+            k = int(self.moved[a])
+            to = self.move_to[a]
+            where = f"[[move]] #{a + 1} (joint '{mv.joint}' to [{to[0]:g}, {to[1]:g}])"
+            for (comp, i, j), lim in zip(self.parts, self.part_limit):
+                if k not in (i, j):
+                    continue
+                o = j if i == k else i
+                if o in free:
+                    continue  # the editor may move it out of the way (the guard keeps it)
+                if o in where_to:
+                    if o in self.moved[:a]:
+                        continue  # reported by the earlier move
+                    other = where_to[o]
+                else:
+                    other = lk.initial[o]
+                d = float(np.linalg.norm(to - other))
+                if d >= lim - PART_TOLERANCE:
+                    continue
+                if d <= 10.0 ** -DECIMALS:
+                    raise EditError(
+                        f"{src}: {where}: would put '{mv.joint}' onto '{names[o]}', which share "
+                        f"component '{comp}'"
+                    )
+                raise EditError(
+                    f"{src}: {where}: would put '{mv.joint}' {d:.3g} mm from '{names[o]}', which "
+                    f"share component '{comp}'; their pin holes ({lk.fabrication.hole_diameter:g}"
+                    f" mm) need {lim:.3g} mm between centres"
+                )
+
     # -- variables ------------------------------------------------------------------
     def variables(self, xbar: np.ndarray) -> np.ndarray:
         """z (V,) for the design x̄ (J, 2); the box starts as the current motion's box."""
@@ -399,14 +476,45 @@ class EditProblem:
         c = 0.5 * np.sum(r * r, axis=-1)
         return np.where(np.isfinite(c), c, np.inf)
 
-    def broken(self, m: Motion) -> np.ndarray:
-        """Which designs the solver must refuse, shape B: a lockup or margin <= floor."""
+    def broken(self, m: Motion, xbar: np.ndarray | None = None) -> np.ndarray:
+        """Which designs the solver must refuse, shape B: a lockup, margin <= floor, or a
+        part shorter than its limit (see `parts`). `xbar` B + (J, 2): the designs of `m`
+        (default: the positions at sample 0; a component's joints keep their distances)."""
         bad = ~np.all(m.valid, axis=-1)
         if self.triangles:
             with np.errstate(invalid="ignore"):
                 tm = np.where(m.valid[..., None], m.triangle_margins, np.inf)
                 bad |= ~(np.min(tm, axis=(-2, -1)) > self.floor)
+        if self.parts:
+            bad |= np.any(self.part_lengths(m, xbar) < self.part_limit, axis=-1)
         return bad
+
+    def part_lengths(self, m: Motion | None, xbar: np.ndarray | None = None) -> np.ndarray:
+        """Length of each part in `parts` (mm), shape B + (P,), from `xbar` B + (J, 2) if
+        given, else from the positions of `m` at sample 0."""
+        x = m.positions[..., 0, :, :] if xbar is None else np.asarray(xbar, float)
+        with np.errstate(invalid="ignore"):
+            L = np.linalg.norm(x[..., self.part_a, :] - x[..., self.part_b, :], axis=-1)
+        return np.where(np.isfinite(L), L, 0.0)
+
+    def why_broken(self, m: Motion, xbar: np.ndarray | None = None) -> tuple[str, str, int]:
+        """Why the single design of `m` is broken: ("part", "part 'crank' (O-A)", -1) for a
+        part shorter than its limit, else ("margin", joint, sample) of the first triangle
+        that locks or reaches the floor."""
+        if self.parts:
+            short = np.flatnonzero(self.part_lengths(m, xbar) < self.part_limit)
+            if len(short):
+                return ("part", self._part_name(int(short[0])), -1)
+        if not self.triangles:
+            return ("margin", "", int(np.argmin(m.valid)))
+        tm = m.triangle_margins  # the failing triangle is < floor; those after it NaN
+        i, t = np.unravel_index(int(np.argmin(np.where(np.isfinite(tm), tm, np.inf))), tm.shape)
+        return ("margin", m.triangle_joints[t], int(i))
+
+    def _part_name(self, p: int) -> str:
+        comp, i, j = self.parts[p]
+        names = self.linkage.joint_names
+        return f"part '{comp}' ({names[i]}-{names[j]})"
 
     def _assemble(self, z, m, jac):
         """Residuals B + (R,), Jacobian (R, V) or None, constraint values {name: g}."""
@@ -436,7 +544,7 @@ class EditProblem:
                     r[..., b.rows] = w * v
                     if jac:
                         Jr[b.rows] = w * dv
-            r[self.broken(m)] = np.nan
+            r[self.broken(m, xbar)] = np.nan
         return r, Jr, gs
 
     # -- blocks: each returns (value B + (rows,), ∂value/∂z (rows, V) or None) -----------
@@ -619,6 +727,14 @@ class EditProblem:
         for a, mv in enumerate(self.spec.moves):
             e = float(np.linalg.norm(xb[self.moved[a]] - self.move_to[a]))
             out.append(Term(f"move[{a + 1}] {mv.joint}", "move", 0.0, e, 0.0, e <= 1e-9))
+        if self.parts:
+            L = self.part_lengths(None, xb)
+            p = int(np.argmin(L - self.part_limit))
+            met = bool(np.all(L >= self.part_limit - PART_TOLERANCE))
+            out.append(
+                Term("part length", "parts", 0.0, float(L[p]), float(self.part_limit[p]), met,
+                     detail=self._part_name(p))
+            )
         return tuple(out)
 
     # -- one interactive iteration ---------------------------------------------------
@@ -864,6 +980,7 @@ def _edit(linkage: Linkage, spec: EditSpec, jacobian: str) -> EditResult:
 
     # 1. joint moves by homotopy: drag as far as the linkage stays unbroken, adapt, repeat.
     fraction = 1.0
+    move_stop = None  # why the drag could go no further: see EditProblem.why_broken
     if len(pb.moved):
         fraction = 0.0
         for _ in range(40):
@@ -871,7 +988,12 @@ def _edit(linkage: Linkage, spec: EditSpec, jacobian: str) -> EditResult:
             xb = np.array(np.broadcast_to(pb.design(z), fr.shape + (pb.J, 2)))
             xb[:, pb.moved, :] = pb.move_from + fr[:, None, None] * (pb.move_to - pb.move_from)
             m = simulate(linkage, initial=xb, strict=False)
-            ok = np.flatnonzero(~pb.broken(m))
+            bad = pb.broken(m, xb)
+            ok = np.flatnonzero(~bad)
+            c = (ok[0] if len(ok) else len(fr)) - 1  # the shortest broken step
+            if c >= 0:
+                one = simulate(linkage, initial=xb[c], strict=False)
+                move_stop = pb.why_broken(one, xb[c])
             if not len(ok):
                 break
             fraction = float(fr[ok[0]])
@@ -913,11 +1035,15 @@ def _edit(linkage: Linkage, spec: EditSpec, jacobian: str) -> EditResult:
     _, z, cur = best
 
     # 3. the edited design, at 1e-6 mm (what its file says), measured by its own simulation.
+    #    Never a broken one: if it does not validate or complete its cycle, the original.
     z = z.copy()
     z[: pb.nf] = np.round(z[: pb.nf], DECIMALS)
-    new = linkage.replace(initial=np.round(pb.design(z), DECIMALS))
-    motion = simulate(new, strict=False)
-    if not motion.complete:  # pragma: no cover (its own plan places joints otherwise)
+    try:
+        new = linkage.replace(initial=np.round(pb.design(z), DECIMALS))
+        motion = simulate(new, strict=False)
+    except DesignError:  # pragma: no cover (the part guard keeps joints of a part apart)
+        new, motion = None, None
+    if motion is None or not motion.complete:  # pragma: no cover (see above)
         z, fraction, pb = pb.z_original.copy(), 0.0, pb.at_fraction(0.0)
         new, motion = linkage, pb.reference
     m_opt = pb.simulate(z)
@@ -925,20 +1051,27 @@ def _edit(linkage: Linkage, spec: EditSpec, jacobian: str) -> EditResult:
     unmet = [t for t in after.terms if t.goal and not t.met]
     consistent = motion.complete and np.allclose(motion.positions, m_opt.positions, atol=1e-5)
     blocked = _blocked(cur, z) if unmet else None
-    at_margin = blocked is not None or fraction < 1.0
+    at_margin = (blocked is not None and blocked[0] == "margin") or fraction < 1.0
     parts = []
-    if blocked is not None:
+    if blocked is not None and blocked[0] == "margin":
         parts.append(
             f"stopped at the margin: a {BLOCK_STEP:g} mm step towards the goals would bring "
-            f"1-|t| of joint '{blocked[0]}' below {pb.floor:.4g} at sample {blocked[1]} (or "
+            f"1-|t| of joint '{blocked[1]}' below {pb.floor:.4g} at sample {blocked[2]} (or "
             f"lock the linkage); min 1-|t| now {after.margin:.4f} at sample {after.margin_sample}"
+        )
+    elif blocked is not None:
+        parts.append(
+            f"stopped at a part's length: a {BLOCK_STEP:g} mm step towards the goals would make "
+            f"{blocked[1]} shorter than {pb.min_part:g} mm (two "
+            f"{linkage.fabrication.hole_diameter:g} mm pin holes and the web between them)"
         )
     if fraction < 1.0:
         moved = ", ".join(f"'{mv.joint}'" for mv in spec.moves)
-        parts.append(
-            f"moved {moved} only {100 * fraction:.1f} % of the way: further on the linkage "
-            "locks up or its margin falls to the floor"
-        )
+        if move_stop is not None and move_stop[0] == "part":
+            why = f"{move_stop[1]} gets shorter than {pb.min_part:g} mm (its pin holes)"
+        else:
+            why = "the linkage locks up or its margin falls to the floor"
+        parts.append(f"moved {moved} only {100 * fraction:.1f} % of the way: further on {why}")
     if not consistent:  # pragma: no cover (a plan of the new x̄ that places joints otherwise)
         parts.append("the edited design's own reconstruction differs from the optimised one")
     if unmet:
@@ -971,8 +1104,8 @@ def _shortfall(terms: tuple[Term, ...]) -> float:
     for t in terms:
         if not t.goal or t.met:
             continue
-        if t.kind == "margin":
-            out += (t.limit - t.value) / t.limit
+        if t.kind in ("margin", "parts"):
+            out += (t.limit - t.value) / t.limit if t.limit > 0 else 1.0
         elif t.kind == "move":
             out += t.value
         else:
@@ -980,13 +1113,15 @@ def _shortfall(terms: tuple[Term, ...]) -> float:
     return out
 
 
-def _blocked(pb: EditProblem, z: np.ndarray) -> tuple[str, int] | None:
-    """Whether the margin holds the design back: a step of BLOCK_STEP mm (or less) from z
-    along the steepest descent of the goal terms (every term but the barrier and the
-    regularization) breaks the design. All candidate steps are one batched simulate.
+def _blocked(pb: EditProblem, z: np.ndarray) -> tuple[str, str, int] | None:
+    """Whether the margin (or a part's length) holds the design back: a step of BLOCK_STEP
+    mm (or less) from z along the steepest descent of the goal terms (every term but the
+    barrier and the regularization) breaks the design. All candidate steps are one batched
+    simulate.
 
     Returns:
-        (joint, sample) of the first triangle that reaches the floor or locks, or None.
+        ("margin", joint, sample) of the first triangle that reaches the floor or locks,
+        ("part", "part 'crank' (O-A)", -1) for a part at its shortest, or None.
     """
     if pb.nf == 0:
         return None
@@ -1001,14 +1136,13 @@ def _blocked(pb: EditProblem, z: np.ndarray) -> tuple[str, int] | None:
     d = np.zeros(pb.V)
     d[: pb.nf] = -g[: pb.nf] / ng
     steps = BLOCK_STEP * np.array([0.1, 0.2, 0.5, 1.0])
-    m = pb.simulate(z + steps[:, None] * d)
-    bad = np.flatnonzero(pb.broken(m))
+    zs = z + steps[:, None] * d
+    m = pb.simulate(zs)
+    bad = np.flatnonzero(pb.broken(m, pb.design(zs)))
     if not len(bad):
         return None
     c = int(bad[0])
-    tm = m.triangle_margins[c]  # the failing triangle is < floor; those after it NaN
-    i, t = np.unravel_index(int(np.argmin(np.where(np.isfinite(tm), tm, np.inf))), tm.shape)
-    return m.triangle_joints[t], int(i)
+    return pb.why_broken(pb.simulate(zs[c]), pb.design(zs[c]))
 
 
 def _solve(

@@ -16,6 +16,8 @@ DEFAULT_TARGET_TOLERANCE = 0.01  # mm
 DEFAULT_PRESERVE_TOLERANCE = 0.1  # mm
 DEFAULT_ENCLOSURE_TOLERANCE = 0.01  # mm
 DEFAULT_MARGIN = 0.01  # smallest 1 − |t|
+MAX_MARGIN = 0.5  # 1 − |t| >= 0.5 keeps every triangle's angle within 60°..120° all cycle
+MIN_SHRINK = 0.01  # a box of 1 % of the motion's area: below that no parts fit
 
 _TOP_KEYS = {"target", "preserve", "move", "enclosure", "limits", "solver"}
 _TARGET_KEYS = {"joint", "points", "samples", "weight", "tolerance"}
@@ -202,9 +204,11 @@ def _enclosure(err: ErrorAt, e: Any) -> Enclosure:
         if lo is not None or hi is not None:
             err(f"{where}: give either min and max (a fixed box) or shrink, not both")
         shrink = number(err, e["shrink"], f"{where} shrink")
-        if not 0.0 < shrink <= 1.0:
+        if not MIN_SHRINK <= shrink <= 1.0:
             err(
-                f"{where}: shrink must be in (0, 1] (a fraction of the current box area), got {shrink}"
+                f"{where} shrink = {shrink:g}: shrink must be in (0, 1] (a fraction of the "
+                f"current box area) and at least {MIN_SHRINK:g} (a smaller box leaves no room "
+                "for the parts)"
             )
     elif lo is None or hi is None:
         err(f"{where}: needs both 'min' and 'max' [x, y], or 'shrink'")
@@ -230,6 +234,12 @@ def _limits(err: ErrorAt, lim: Any) -> Limits:
     if not 0.0 < margin < 1.0:
         err(
             f"{where}: margin must be in (0, 1) (1 - |t| = 0 is a locking configuration), got {margin}"
+        )
+    if margin > MAX_MARGIN:
+        err(
+            f"{where} margin = {margin:g} is above {MAX_MARGIN:g}: 1 - |t| >= {MAX_MARGIN:g} "
+            "already keeps every triangle's angle within 60..120 degrees over the whole cycle; "
+            "a larger margin is met only by shrinking parts below their pin holes"
         )
     bars = None
     if "bar_length" in lim:

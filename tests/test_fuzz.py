@@ -33,8 +33,12 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from hypothesis import HealthCheck, given, seed, settings
-from hypothesis import strategies as st
+# Hypothesis keeps caches (its unicode tables) out of the checkout.
+os.environ.setdefault("HYPOTHESIS_STORAGE_DIRECTORY",
+                      str(Path(tempfile.gettempdir()) / f"linkfab-hypothesis-{os.getuid()}"))
+
+from hypothesis import HealthCheck, event, given, seed, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DESIGNS = {p.stem: tomllib.loads(p.read_text(encoding="utf-8"))
@@ -158,14 +162,18 @@ def _set(doc: dict, path: tuple, value: Any) -> None:
 
 def op_value(draw, doc):
     """Any value (or table, or array) replaced by an extreme number or a wrong type."""
-    path = draw(st.sampled_from(_paths(doc)))
-    _set(doc, path, draw(st.one_of(st.sampled_from(EXTREMES), wrong_types)))
+    paths = _paths(doc)
+    if paths:
+        _set(doc, draw(st.sampled_from(paths)), draw(st.one_of(st.sampled_from(EXTREMES),
+                                                               wrong_types)))
 
 
 def op_drop(draw, doc):
     """A key dropped (or an array element)."""
-    path = draw(st.sampled_from(_paths(doc)))
-    del _parent(doc, path)[path[-1]]
+    paths = _paths(doc)
+    if paths:
+        path = draw(st.sampled_from(paths))
+        del _parent(doc, path)[path[-1]]
 
 
 def op_unknown_key(draw, doc):
@@ -346,7 +354,36 @@ def op_new_component(draw, doc):
         comps[draw(names)] = {"joints": js}
 
 
-OPS = [op_value, op_drop, op_unknown_key, op_rename_joint, op_rename_component,
+def op_mild(draw, doc):
+    """A change that usually keeps the design valid: a number of the fabrication table
+    within its range, a sample count, a phase or speed, one joint nudged."""
+    what = draw(st.sampled_from(["fab", "samples", "phase", "speed", "nudge"]))
+    f = doc.get("fabrication", {}) if isinstance(doc.get("fabrication", {}), dict) else {}
+    m = doc.get("motion", {}) if isinstance(doc.get("motion", {}), dict) else {}
+    motors = [x for x in doc.get("motors", []) if isinstance(x, dict)] if isinstance(
+        doc.get("motors"), list) else []
+    joints = doc.get("joints") if isinstance(doc.get("joints"), dict) else {}
+    if what == "fab":
+        k, lo, hi = draw(st.sampled_from([("thickness", 0.1, 100.0), ("bar_width", 3.3, 1000.0),
+                                          ("pin_diameter", 0.5, 7.0), ("clearance", -1.0, 2.0),
+                                          ("layer_gap", 0.0, 100.0), ("kerf", 0.0, 5.0)]))
+        f[k] = draw(st.sampled_from([lo, hi]) | st.floats(lo, hi))
+        doc["fabrication"] = f
+    elif what == "samples" and "angles" not in m:
+        m["samples"] = draw(st.sampled_from([1, 2, 3, 4, 5, 1000, 100_000]) | st.integers(1, 2000))
+        doc["motion"] = m
+    elif what == "phase" and motors:
+        draw(st.sampled_from(motors))["phase"] = draw(
+            st.sampled_from([-1e15, 1e20, 359.999999, -90.0]) | st.floats(-1e6, 1e6))
+    elif what == "speed" and motors:
+        draw(st.sampled_from(motors))["speed"] = draw(st.integers(-5, 5).filter(bool))
+    elif joints:
+        k = draw(st.sampled_from(sorted(joints)))
+        if isinstance(joints[k], list) and len(joints[k]) == 2:
+            joints[k] = [joints[k][0] + draw(st.floats(-30, 30)), joints[k][1]]
+
+
+OPS = [op_mild] * 6 + [op_move_joint, op_scale] * 2 + [op_value, op_drop, op_unknown_key, op_rename_joint, op_rename_component,
        op_duplicate_joint, op_move_joint, op_scale, op_motion, op_motor, op_fabrication,
        op_layer, op_fixed, op_new_component]
 COMMANDS = ["simulate"] * 6 + ["layers"] * 2 + ["build"] * 2  # build: 20 % of examples
@@ -412,6 +449,7 @@ def run_example(name: str, command: str, text: str) -> None:
                                timeout=TIMEOUT, preexec_fn=_limits)
         except subprocess.TimeoutExpired:
             raise AssertionError(f"{command} did not end within {TIMEOUT:g} s on:\n{text}")
+        event(f"{command}: exit {r.returncode}")
         what = f"{command} {name} -> exit {r.returncode}\nstderr: {r.stderr}\ndesign:\n{text}"
         assert r.returncode in (0, 1, 2), what
         assert "Traceback" not in r.stderr and "out of memory" not in r.stderr, what
