@@ -402,7 +402,7 @@ class EditProblem:
                 d = float(np.linalg.norm(to - other))
                 if d >= lim - PART_TOLERANCE:
                     continue
-                if d <= 10.0 ** -DECIMALS:
+                if d <= 10.0**-DECIMALS:
                     raise EditError(
                         f"{src}: {where}: would put '{mv.joint}' onto '{names[o]}', which share "
                         f"component '{comp}'"
@@ -486,8 +486,11 @@ class EditProblem:
                 tm = np.where(m.valid[..., None], m.triangle_margins, np.inf)
                 bad |= ~(np.min(tm, axis=(-2, -1)) > self.floor)
         if self.parts:
-            bad |= np.any(self.part_lengths(m, xbar) < self.part_limit, axis=-1)
+            short = self.part_lengths(m, xbar) < self.part_limit - self.part_slack
+            bad |= np.any(short, axis=-1)
         return bad
+
+    part_slack = 0.0  # mm: the solver's guard is exact; measuring (`terms`) allows rounding
 
     def part_lengths(self, m: Motion | None, xbar: np.ndarray | None = None) -> np.ndarray:
         """Length of each part in `parts` (mm), shape B + (P,), from `xbar` B + (J, 2) if
@@ -684,6 +687,7 @@ class EditProblem:
         base = copy.copy(self)
         base.weight = {k: 1.0 for k in self.weight}
         base.shift = {k: np.zeros_like(v) for k, v in self.shift.items()}
+        base.part_slack = PART_TOLERANCE  # the file's 1e-6 mm rounding is no broken part
         r, _, gs = base._assemble(z, m, False)
         pos = m.positions
         out = []
@@ -732,8 +736,15 @@ class EditProblem:
             p = int(np.argmin(L - self.part_limit))
             met = bool(np.all(L >= self.part_limit - PART_TOLERANCE))
             out.append(
-                Term("part length", "parts", 0.0, float(L[p]), float(self.part_limit[p]), met,
-                     detail=self._part_name(p))
+                Term(
+                    "part length",
+                    "parts",
+                    0.0,
+                    float(L[p]),
+                    float(self.part_limit[p]),
+                    met,
+                    detail=self._part_name(p),
+                )
             )
         return tuple(out)
 
@@ -980,7 +991,7 @@ def _edit(linkage: Linkage, spec: EditSpec, jacobian: str) -> EditResult:
 
     # 1. joint moves by homotopy: drag as far as the linkage stays unbroken, adapt, repeat.
     fraction = 1.0
-    move_stop = None  # why the drag could go no further: see EditProblem.why_broken
+    stop = None  # the design one step further than the drag got (broken)
     if len(pb.moved):
         fraction = 0.0
         for _ in range(40):
@@ -988,12 +999,9 @@ def _edit(linkage: Linkage, spec: EditSpec, jacobian: str) -> EditResult:
             xb = np.array(np.broadcast_to(pb.design(z), fr.shape + (pb.J, 2)))
             xb[:, pb.moved, :] = pb.move_from + fr[:, None, None] * (pb.move_to - pb.move_from)
             m = simulate(linkage, initial=xb, strict=False)
-            bad = pb.broken(m, xb)
-            ok = np.flatnonzero(~bad)
+            ok = np.flatnonzero(~pb.broken(m, xb))
             c = (ok[0] if len(ok) else len(fr)) - 1  # the shortest broken step
-            if c >= 0:
-                one = simulate(linkage, initial=xb[c], strict=False)
-                move_stop = pb.why_broken(one, xb[c])
+            stop = xb[c] if c >= 0 else stop
             if not len(ok):
                 break
             fraction = float(fr[ok[0]])
@@ -1033,6 +1041,7 @@ def _edit(linkage: Linkage, spec: EditSpec, jacobian: str) -> EditResult:
             if t.kind in ("target", "preserve") and not t.met:
                 weight[t.name] = weight.get(t.name, 1.0) * 10.0
     _, z, cur = best
+    z_solved = z
 
     # 3. the edited design, at 1e-6 mm (what its file says), measured by its own simulation.
     #    Never a broken one: if it does not validate or complete its cycle, the original.
@@ -1050,7 +1059,7 @@ def _edit(linkage: Linkage, spec: EditSpec, jacobian: str) -> EditResult:
     after = _report(pb, z, m_opt)
     unmet = [t for t in after.terms if t.goal and not t.met]
     consistent = motion.complete and np.allclose(motion.positions, m_opt.positions, atol=1e-5)
-    blocked = _blocked(cur, z) if unmet else None
+    blocked = _blocked(cur, z_solved) if unmet else None
     at_margin = (blocked is not None and blocked[0] == "margin") or fraction < 1.0
     parts = []
     if blocked is not None and blocked[0] == "margin":
@@ -1067,8 +1076,13 @@ def _edit(linkage: Linkage, spec: EditSpec, jacobian: str) -> EditResult:
         )
     if fraction < 1.0:
         moved = ", ".join(f"'{mv.joint}'" for mv in spec.moves)
-        if move_stop is not None and move_stop[0] == "part":
-            why = f"{move_stop[1]} gets shorter than {pb.min_part:g} mm (its pin holes)"
+        why_stop = (
+            None
+            if stop is None
+            else pb.why_broken(simulate(linkage, initial=stop, strict=False), stop)
+        )
+        if why_stop is not None and why_stop[0] == "part":
+            why = f"{why_stop[1]} gets shorter than {pb.min_part:g} mm (its pin holes)"
         else:
             why = "the linkage locks up or its margin falls to the floor"
         parts.append(f"moved {moved} only {100 * fraction:.1f} % of the way: further on {why}")
@@ -1126,6 +1140,8 @@ def _blocked(pb: EditProblem, z: np.ndarray) -> tuple[str, str, int] | None:
     if pb.nf == 0:
         return None
     r, Jr = pb.evaluate(z)
+    if not np.all(np.isfinite(r)):  # pragma: no cover (z is a design the solver accepted)
+        return None
     keep = np.zeros(pb.R, bool)
     for b in pb.blocks:
         keep[b.rows] = b.kind not in ("barrier", "regularization")
