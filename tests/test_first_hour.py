@@ -47,8 +47,15 @@ def test_jansen_build_words_are_proven_minimal(tmp_path, capsys):
     assert main(["build", str(DESIGNS / "jansen-leg.toml"), "-o", str(tmp_path / "j"),
                  "--no-check"]) == 0
     assert "5 layers (proven minimal);" in capsys.readouterr().out
-    lay = json.loads((tmp_path / "j" / "report.json").read_text())["layering"]
+    rep = json.loads((tmp_path / "j" / "report.json").read_text())
+    lay = rep["layering"]
     assert (lay["optimal"], lay["directions_optimal"]) == (True, True)
+    from importlib import metadata
+
+    assert rep["versions"]["linkfab"] == linkfab.__version__
+    for dist in ("build123d", "trimesh", "manifold3d", "numpy"):
+        assert rep["versions"][dist] == metadata.version(dist)
+    assert rep["versions"]["OCP"] != "not installed"
 
 
 @pytest.mark.parametrize("design,joint,stride", [
