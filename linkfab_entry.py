@@ -27,7 +27,12 @@ def main() -> int:
             e = e.__cause__ or e.__context__
         raise
     signal.signal(signal.SIGTERM, previous)  # linkfab.cli installs its own
-    return run()
+    code = run()
+    # the work is done: a Ctrl-C while the interpreter tears the CAD libraries down (about
+    # a second) changes nothing, so it must not kill the process without a word
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -9,11 +9,12 @@ so a failed build never leaves a half-written folder.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import sys
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -24,12 +25,15 @@ from . import outdir
 from .cycle import DEFAULT_MIN_MARGIN
 from .design import Linkage, load
 from .errors import (
+    EXIT_TERMINATED,
     InterferenceError,
     LayeringError,
     LinkfabError,
     LockupError,
     MarginError,
     OutputError,
+    Terminated,
+    signals_deferred,
     stage,
 )
 
@@ -188,7 +192,9 @@ def _cycle_check(lk: Linkage, motion: Any, opts: BuildOptions) -> dict:
 
 def _import_cad() -> None:
     import build123d  # noqa: F401
-    import trimesh  # noqa: F401
+
+    with signals_deferred():  # trimesh swallows BaseException around its optional imports
+        import trimesh  # noqa: F401
 
 
 def _layering(lk: Linkage, motion: Any) -> Any:
@@ -529,14 +535,18 @@ def build_many(
 
 
 def _run_parallel(tasks: list, jobs: int, results: list, bar: _Progress) -> None:
+    """Build `tasks` in `jobs` worker processes (see `_worker_init`). A worker that dies
+    breaks the pool: its design and every one not finished are built again, each alone.
+    Ctrl-C or SIGTERM (or any exception) stops every worker before it propagates."""
     import multiprocessing as mp
+    from concurrent.futures import as_completed
 
     ctx = mp.get_context("spawn")
+    outs = [t[1] for t in tasks]
     retry = []
-    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
-        futs = {pool.submit(_batch_one, *t): i for i, t in enumerate(tasks)}
-        from concurrent.futures import as_completed
-
+    with _worker_pool(min(jobs, len(tasks)), ctx, outs) as pool:
+        with _sigint_blocked():  # the workers start here: see _sigint_blocked
+            futs = {pool.submit(_batch_worker, *t): i for i, t in enumerate(tasks)}
         for f in as_completed(futs):
             i = futs[f]
             try:
@@ -546,13 +556,194 @@ def _run_parallel(tasks: list, jobs: int, results: list, bar: _Progress) -> None
             except Exception as e:  # noqa: BLE001  # pragma: no cover - _batch_one catches all
                 results[i] = _failed(tasks[i], f"internal error: {type(e).__name__}: {e}", 0.0)
             bar.update(sum(r is not None for r in results), Path(tasks[i][0]).stem)
-    for i in retry:  # a worker died (e.g. a crash in the CAD kernel): each alone, once more
-        with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
+    for i in sorted(retry):  # a worker died (e.g. a crash in the CAD kernel): each alone, once more
+        with _worker_pool(1, ctx, [tasks[i][1]]) as pool:
+            with _sigint_blocked():
+                fut = pool.submit(_batch_worker, *tasks[i])
             try:
-                results[i] = pool.submit(_batch_one, *tasks[i]).result()
+                results[i] = fut.result()
             except BrokenProcessPool:
                 results[i] = _failed(tasks[i], "the build process crashed", 0.0)
         bar.update(sum(r is not None for r in results), Path(tasks[i][0]).stem)
+
+
+STOP_GRACE = 5.0  # seconds a stopped worker gets to remove its staging folder before SIGKILL
+
+
+@contextlib.contextmanager
+def _worker_pool(n: int, ctx: Any, outs: Sequence[str]) -> Iterator[ProcessPoolExecutor]:
+    """A pool of `n` batch workers building into the folders `outs`. Leaving the block
+    normally waits for the workers; leaving it by an exception (KeyboardInterrupt,
+    Terminated, …) stops them first (`_stop_workers`)."""
+    import os
+
+    pool = ProcessPoolExecutor(
+        max_workers=n, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),)
+    )
+    try:
+        yield pool
+        pool.shutdown(wait=True)
+    except BaseException:
+        _stop_workers(pool, outs)
+        raise
+
+
+def _stop_workers(pool: ProcessPoolExecutor, outs: Sequence[str]) -> None:
+    """Cancel the designs not started and end every worker of `pool`: SIGTERM (a worker in
+    a build removes its staging folder, then exits), SIGKILL after STOP_GRACE seconds.
+    Then remove what a worker could not: the staging folders of `outs`, under their locks
+    (`outdir.locked`). Ctrl-C and SIGTERM are held meanwhile: a second Ctrl-C cannot leave
+    workers behind."""
+    import signal
+
+    with _signals_blocked(signal.SIGINT, signal.SIGTERM):
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        manager = getattr(pool, "_executor_manager_thread", None)
+        pool.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            with contextlib.suppress(Exception):
+                p.terminate()
+        deadline = time.monotonic() + STOP_GRACE
+        for p in procs:
+            with contextlib.suppress(Exception):
+                p.join(max(0.0, deadline - time.monotonic()))
+        for p in procs:
+            with contextlib.suppress(Exception):
+                if p.is_alive():
+                    p.kill()
+                    p.join(2.0)
+        if manager is not None:
+            with contextlib.suppress(Exception):
+                manager.join(2.0)
+        for o in outs:
+            with contextlib.suppress(Exception), outdir.locked(Path(o)):
+                pass  # OutputError: another build holds it (not ours to clean)
+
+
+@contextlib.contextmanager
+def _signals_blocked(*sigs: int) -> Iterator[None]:
+    """Block signals `sigs` in this thread for the block (delivered after it). Processes
+    and threads started meanwhile inherit the mask."""
+    import signal
+
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _sigint_blocked() -> contextlib.AbstractContextManager:
+    """Block SIGINT while workers are spawned: they start with it blocked, so a Ctrl-C
+    cannot interrupt their start-up with a traceback before `_worker_init` ignores it. The
+    parent gets a Ctrl-C of that moment right after."""
+    import signal
+
+    return _signals_blocked(signal.SIGINT)
+
+
+# -- inside a batch worker process --
+
+_WORKER = {"busy": False, "stopping": False, "raised": 0.0}  # state of this worker process
+PARENT_POLL = 0.2  # seconds between a worker's checks that its parent is alive
+RERAISE = 1.0  # seconds after which a Terminated that did not stop the build is raised again
+
+
+def _worker_init(parent: int) -> None:
+    """Initializer of a batch worker (`parent`: the pid of the process running the batch).
+
+    - Ctrl-C is the parent's business: the worker ignores SIGINT (a terminal sends it to
+      the whole process group) and is stopped by the parent.
+    - SIGTERM stops it: in a build it raises Terminated, so the build's staging folder is
+      removed (`outdir.Staging`), then the worker exits; idle, it exits at once.
+    - It dies with its parent, even a SIGKILLed one: PR_SET_PDEATHSIG (Linux) sends it
+      SIGTERM, and a thread checks every PARENT_POLL seconds that the parent is there.
+    """
+    import os
+    import signal
+    import threading
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # discards a Ctrl-C held since the start
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    signal.signal(signal.SIGTERM, _worker_sigterm)
+    sys.unraisablehook = _worker_unraisable
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(Exception):
+            import ctypes
+
+            PR_SET_PDEATHSIG = 1
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    if os.getppid() != parent:  # the parent died before this point
+        os._exit(EXIT_TERMINATED)
+    threading.Thread(
+        target=_watch_parent, args=(parent,), name="linkfab-parent-watch", daemon=True
+    ).start()
+
+
+def _watch_parent(parent: int) -> None:
+    """Stop this worker (SIGTERM to itself) once its parent is gone, and force the exit if
+    the build does not stop within STOP_GRACE seconds (e.g. busy in the CAD kernel).
+
+    A Terminated can be lost: Python drops an exception raised in a weakref callback or a
+    __del__, and trimesh catches BaseException around its optional imports. While the
+    build still runs RERAISE seconds after one, this sends SIGTERM again."""
+    import os
+    import signal
+
+    deadline = None
+    while True:
+        time.sleep(PARENT_POLL)
+        w = _WORKER
+        if w["stopping"] and w["busy"] and time.monotonic() - w["raised"] > RERAISE:
+            w["stopping"] = False
+            os.kill(os.getpid(), signal.SIGTERM)
+        if deadline is None and os.getppid() != parent:
+            os.kill(os.getpid(), signal.SIGTERM)
+            deadline = time.monotonic() + STOP_GRACE
+        if deadline is not None and time.monotonic() > deadline:
+            os._exit(EXIT_TERMINATED)
+
+
+def _worker_sigterm(signum: int, frame: Any) -> None:
+    """SIGTERM in a batch worker: raise Terminated in a build (it cleans up and lets
+    `_batch_worker` end the process), exit at once when idle. Another SIGTERM during the
+    clean-up does not interrupt it."""
+    import os
+
+    if _WORKER["stopping"]:
+        return
+    _WORKER["stopping"] = True
+    if _WORKER["busy"]:
+        _WORKER["raised"] = time.monotonic()
+        raise Terminated()
+    os._exit(EXIT_TERMINATED)
+
+
+def _worker_unraisable(u: Any) -> None:
+    """sys.unraisablehook of a worker: our Terminated, dropped by Python because it was
+    raised in a weakref callback or a __del__, is not printed but raised again soon (by
+    `_watch_parent`); anything else goes to the default hook."""
+    if isinstance(u.exc_value, KeyboardInterrupt) and _WORKER["busy"]:
+        _WORKER["raised"] = float("-inf")
+        return
+    sys.__unraisablehook__(u)
+
+
+def _batch_worker(design: str, out_dir: str, kw: dict) -> BatchItem:
+    """`_batch_one` in a worker process; a stopped build (Terminated) ends the process once
+    its staging folder is removed, instead of going back to the pool with a traceback."""
+    import os
+
+    try:
+        try:
+            _WORKER["busy"] = True
+            if _WORKER["stopping"]:
+                raise Terminated()
+            return _batch_one(design, out_dir, kw)
+        finally:
+            _WORKER["busy"] = False
+    except KeyboardInterrupt:
+        os._exit(EXIT_TERMINATED)
 
 
 def _batch_one(design: str, out_dir: str, kw: dict) -> BatchItem:

@@ -102,17 +102,22 @@ def on_sigterm(signum, frame) -> None:
     raise Terminated()
 
 
-def interrupted(exc: BaseException) -> bool:
-    """Whether `exc` is, or was caused by, a KeyboardInterrupt (an extension module's
-    import interrupted by Ctrl-C raises ImportError from it)."""
+def interruption(exc: BaseException) -> KeyboardInterrupt | None:
+    """The KeyboardInterrupt (or Terminated) that `exc` is or was caused by, else None
+    (an extension module's import interrupted by Ctrl-C raises ImportError from it)."""
     seen: set[int] = set()
     e: BaseException | None = exc
     while e is not None and id(e) not in seen:
         if isinstance(e, KeyboardInterrupt):
-            return True
+            return e
         seen.add(id(e))
         e = e.__cause__ or e.__context__
-    return False
+    return None
+
+
+def interrupted(exc: BaseException) -> bool:
+    """Whether `exc` is, or was caused by, a KeyboardInterrupt (Ctrl-C or SIGTERM)."""
+    return interruption(exc) is not None
 
 
 @contextlib.contextmanager
@@ -127,17 +132,47 @@ def stage(name: str, item: str = "") -> Iterator[None]:
     except (LinkfabError, OSError, MemoryError, RecursionError):
         raise
     except Exception as e:
-        if interrupted(e):
-            raise KeyboardInterrupt from e
+        stop = interruption(e)
+        if stop is not None:
+            raise type(stop)() from e
         raise InternalError(name, item, e) from e
+
+
+@contextlib.contextmanager
+def signals_deferred() -> Iterator[None]:
+    """Run a block with SIGINT and SIGTERM recorded, not delivered, then deliver the
+    first one recorded: for code (such as an import that catches BaseException) that
+    would otherwise swallow a Ctrl-C. Main thread only; elsewhere a plain block."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list[tuple[int, object]] = []
+    sigs = (signal.SIGINT, signal.SIGTERM)
+    old = {s: signal.getsignal(s) for s in sigs}
+    for s in sigs:
+        signal.signal(s, lambda n, f: got.append((n, f)))
+    try:
+        yield
+    finally:
+        for s in sigs:
+            signal.signal(s, old[s])
+    if got:
+        n, frame = got[0]
+        handler = old[n]
+        if callable(handler):
+            handler(n, frame)
+        elif handler == signal.SIG_DFL:
+            raise KeyboardInterrupt if n == signal.SIGINT else Terminated()
 
 
 def exit_code(exc: BaseException) -> int:
     """The exit code of the command line for an exception that ended a command."""
-    if isinstance(exc, Terminated):
-        return EXIT_TERMINATED
-    if interrupted(exc):
-        return EXIT_INTERRUPTED
+    stop = interruption(exc)
+    if stop is not None:
+        return EXIT_TERMINATED if isinstance(stop, Terminated) else EXIT_INTERRUPTED
     if isinstance(exc, CheckError):
         return EXIT_FAIL
     if isinstance(exc, InternalError):
