@@ -243,37 +243,21 @@ def test_lockup_is_refused_and_nothing_is_written(tmp_path):
     assert not out.exists() and not leftovers(tmp_path, "x")
 
 
-def test_infeasible_layering_is_refused(tmp_path, monkeypatch):
-    import linkfab.layers
-
-    def no_stack(lk, motion=None):
-        raise LayeringError("no collision-free stack of layers exists: 'a' and 'b'")
-
-    monkeypatch.setattr(linkfab.layers, "assign_layers", no_stack)
+def test_infeasible_layering_is_refused(tmp_path):
     out = tmp_path / "x"
-    with pytest.raises(LayeringError):
-        B.build(FOURBAR, out, progress=False)
+    with pytest.raises(LayeringError, match="no collision-free stack"):
+        B.build(FIX / "layers-two-legs-one-crank.toml", out, progress=False)
     assert not out.exists() and not leftovers(tmp_path, "x")
 
 
-def test_collision_is_refused_unless_no_check(tmp_path, monkeypatch):
-    import linkfab.interference as I
-
-    calls = []
-
-    def colliding(res, poses=None):
-        calls.append(res)
-        assert res.parts is not None and not res.files  # checked before writing
-        c = I.Collision("coupler", "rocker", 12, 60.0, 3.5, 0.0, "overlap")
-        return SimpleNamespace(ok=False, collisions=(c,), to_dict=dict)
-
-    monkeypatch.setattr(I, "check_interference", colliding)
+def test_collision_is_refused_unless_no_check(tmp_path):
+    design = FIX / "check-negative-clearance.toml"  # an interference fit at every pin
     out = tmp_path / "x"
-    with pytest.raises(InterferenceError, match="'coupler' and 'rocker' at sample 12"):
-        B.build(FOURBAR, out, progress=False)
+    with pytest.raises(InterferenceError, match="parts collide: 'ground' and 'shaft-O2'"):
+        B.build(design, out, progress=False)
     assert not out.exists() and not leftovers(tmp_path, "x")
-    res = B.build(FOURBAR, out, progress=False, no_check=True)
-    assert len(calls) == 1 and res.interference is None
+    res = B.build(design, out, progress=False, no_check=True)
+    assert res.interference is None
     assert json.loads((out / "report.json").read_text())["interference"] == {
         "checked": False,
         "reason": "--no-check",

@@ -16,6 +16,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+import linkfab
+
 from linkfab import interference as itf
 from linkfab.cli import main
 from linkfab.design import load
@@ -511,45 +513,33 @@ def test_cli_check(tmp_path, capsys):
     assert main(["check", str(bad)]) == 2
 
 
-def test_cli_check_layering_refusal(monkeypatch, capsys):
-    import linkfab.layers
-
-    def refuse(*a, **k):
-        raise LayeringError("no collision-free stack of layers exists")
-
-    monkeypatch.setattr(linkfab.layers, "assign_layers", refuse)
-    assert main(["check", str(ROOT / "designs" / "crank-rocker-plate.toml")]) == 1
+def test_cli_check_layering_refusal(capsys):
+    assert main(["check", str(ROOT / "tests" / "fixtures" / "layers-two-legs-one-crank.toml")]) == 1
     assert "no collision-free stack" in capsys.readouterr().err
 
 
-def test_hardware_is_in_the_check(monkeypatch):
-    # a layering that ignores the bolts' heads and nuts (the bare pins only, as if the
-    # hardware took no room) puts the Jansen leg on 4 layers; the 3D check, which has
-    # the hardware, finds where it hits the parts around it
-    from types import SimpleNamespace
+# the 4-layer stack a layering finds when it ignores the bolts' heads and nuts (the bare
+# pins only, as if the hardware took no room)
+_NO_HARDWARE_STACK = {"ground": 0, "crank": 1, "j": 2, "k": 3, "upper": 1, "c": 2, "f": 2,
+                      "foot": 1}
 
-    from linkfab import geometry, layers
-    from linkfab.parts import make_parts
 
-    lk = load(ROOT / "designs" / "jansen-leg.toml")
-    monkeypatch.setattr(layers, "_keepout",
-                        lambda lk: {p: (geometry.pin_radius(lk), (0, 0)) for p in lk.pins})
-    motion = simulate(lk)
-    lay = layers.assign_layers(lk, motion)
-    assert lay.count == 4
-    parts = make_parts(lk, lay)
-    assert {p.name for p in parts.fasteners()} == {
-        f"{k}-{j}" for j in "ABCDEF" for k in ("head", "nut")}
-    rep = itf.check_interference(SimpleNamespace(linkage=lk, motion=motion, layering=lay,
-                                                 parts=parts), poses=72)
+def test_hardware_is_in_the_check():
+    # pinned to that stack, the Jansen leg has no layering; the 3D check of the pinned
+    # stack, which has the hardware, finds where it hits the parts around it
+    text = (ROOT / "designs" / "jansen-leg.toml").read_text()
+    for c, k in _NO_HARDWARE_STACK.items():
+        head = f"[components.{c}]\n"
+        text = text.replace(head, head + f"layer = {k}\n")
+    lk = linkfab.loads(text)
+    rep = itf.check_interference(lk, poses=72)
+    assert "checked the pinned stack" in rep.note
+    assert {f"{k}-{j}" for j in "ABCDEF" for k in ("head", "nut")} <= set(rep.parts)
     assert not rep.ok
     hw = {c.a for c in rep.collisions} | {c.b for c in rep.collisions}
     assert all(c.a.startswith(("head-", "nut-")) or c.b.startswith(("head-", "nut-"))
                for c in rep.collisions)
     assert {"nut-A", "ground"} <= hw  # the crank pin's nut sweeps over the frame
     # with the hardware in the layering, the same check passes
-    monkeypatch.undo()
-    lay = layers.assign_layers(lk, motion)
-    rep = itf.check_interference(SimpleNamespace(linkage=lk, motion=motion, layering=lay,
-                                                 parts=make_parts(lk, lay)), poses=72)
-    assert rep.ok and lay.count == 5 and lay.heads_down
+    res = itf.check_interference(load(ROOT / "designs" / "jansen-leg.toml"), poses=72)
+    assert res.ok and res.note == ""
