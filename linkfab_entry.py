@@ -19,7 +19,7 @@ def _stop(code: int, word: str) -> None:
 def main() -> int:
     previous = signal.signal(signal.SIGTERM, lambda *_: _stop(143, "terminated"))
     try:
-        from linkfab.cli import main as run
+        from linkfab.cli.main import main as run
     except BaseException as e:  # an extension's import turns Ctrl-C into ImportError
         while e is not None:
             if isinstance(e, KeyboardInterrupt):

@@ -5,12 +5,11 @@ Pipeline: design (load) → plan (rule order) → motion (simulate, derivatives)
 Heavy CAD libraries load only when parts, exports or interference are used.
 """
 
-from .build import BatchItem, BuildOptions, BuildResult, build, build_many
-from .cycle import check_cycle
-from .design import Component, Fabrication, Linkage, MotionSettings, Motor, load, loads
-from .edit import EditProblem, EditResult, edit
-from .edit_spec import EditSpec, read_spec
-from .errors import (
+from linkfab.cycle import check_cycle
+from linkfab.design import Component, Fabrication, Linkage, MotionSettings, Motor, load, loads
+from linkfab.editing.editor import EditProblem, EditResult, edit
+from linkfab.editing.spec import EditSpec, read_spec
+from linkfab.errors import (
     CheckError,
     DesignError,
     EditError,
@@ -22,10 +21,11 @@ from .errors import (
     MarginError,
     OutputError,
 )
-from .interference import Collision, InterferenceReport, PairResult, check_interference
-from .layers import Clearance, Conflict, Layering, assign_layers
-from .motion import Motion, simulate
-from .plan import Plan, Step, plan
+from linkfab.interference import Collision, InterferenceReport, PairResult, check_interference
+from linkfab.layers import Clearance, Conflict, Layering, assign_layers
+from linkfab.motion import Motion, simulate
+from linkfab.pipeline.build import BatchItem, BuildOptions, BuildResult, build, build_many
+from linkfab.plan import Plan, Step, plan
 
 __version__ = "0.1.0"
 

@@ -7,11 +7,11 @@ import math
 
 import numpy as np
 
-from .design import Linkage
-from .errors import LockupError, MarginError
-from .motion import Motion, simulate
-from .plan import plan
-from .report import cycle_summary
+from linkfab.design import Linkage
+from linkfab.errors import LockupError, MarginError
+from linkfab.motion import Motion, simulate
+from linkfab.plan import plan
+from linkfab.present.motion import cycle_summary
 
 BETWEEN_STEP = math.radians(0.5)
 """Largest motor-angle step of the check between samples: every sampling step (and the

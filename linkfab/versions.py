@@ -47,6 +47,6 @@ def _version(dist: str) -> str | None:
 
 
 def _package_version() -> str:
-    from . import __version__
+    from linkfab import __version__
 
     return __version__

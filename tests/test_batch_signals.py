@@ -5,7 +5,6 @@ folder; a crashed worker's designs are still built, each alone."""
 
 from __future__ import annotations
 
-import importlib
 import os
 import signal
 import subprocess
@@ -17,9 +16,8 @@ from types import SimpleNamespace
 import psutil
 import pytest
 
+import linkfab.pipeline.build as B
 from linkfab.errors import Terminated
-
-B = importlib.import_module("linkfab.build")  # the module (linkfab.build is the function)
 
 ROOT = Path(__file__).resolve().parents[1]
 FOURBAR = ROOT / "tests" / "fixtures" / "build-fourbar.toml"

@@ -8,21 +8,19 @@ from __future__ import annotations
 
 import csv
 import hashlib
-import importlib
 import json
 import math
 import re
 import time
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from test_export import bulge_area, flatten
 from test_parts import concave_cylinders
 
-B = importlib.import_module("linkfab.build")  # the module (linkfab.build is the function)
-from linkfab.cli import main
+import linkfab.pipeline.build as B
+from linkfab.cli.main import main
 from linkfab.errors import (
     InterferenceError,
     InternalError,
@@ -265,7 +263,7 @@ def test_collision_is_refused_unless_no_check(tmp_path):
 
 
 def test_a_failure_while_writing_leaves_no_folder(tmp_path, monkeypatch):
-    import linkfab.export as X
+    import linkfab.fabrication.export as X
 
     def broken(*a, **k):
         raise RuntimeError("disk full")

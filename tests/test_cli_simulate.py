@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import linkfab
-from linkfab.cli import main
+from linkfab.cli.main import main
 
 ROOT = Path(__file__).resolve().parents[1]
 JANSEN = ROOT / "designs" / "jansen-leg.toml"
@@ -81,7 +81,7 @@ def test_missing_output_folder_is_user_error(capsys):
 
 def test_simulate_does_not_import_cad_libraries():
     code = (
-        "import sys; from linkfab.cli import main; rc = main(['simulate', %r]);"
+        "import sys; from linkfab.cli.main import main; rc = main(['simulate', %r]);"
         "bad = [m for m in ('build123d', 'trimesh', 'manifold3d', 'OCP', 'matplotlib') if m in sys.modules];"
         "print(bad); sys.exit(rc or (1 if bad else 0))" % str(JANSEN)
     )

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import linkfab
-from linkfab.cli import main
-from linkfab.edit import EditProblem, edit, loads_spec, read_spec, spec_from_dict
+from linkfab.cli.main import main
+from linkfab.editing.editor import EditProblem, edit, loads_spec, read_spec, spec_from_dict
 from linkfab.errors import DesignError, EditError
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 
 import linkfab
-from linkfab.cli import main
-from linkfab.cli_edit import cmd_edit
-from linkfab.edit import EditProblem, edit, spec_from_dict
+from linkfab.cli.edit import cmd_edit
+from linkfab.cli.main import main
+from linkfab.editing.editor import EditProblem, edit, spec_from_dict
 from linkfab.errors import EditError
 
-E = importlib.import_module("linkfab.edit")  # the module (linkfab.edit is the function)
+E = importlib.import_module("linkfab.editing.editor")  # the module (linkfab.edit is the function)
 
 ROOT = Path(__file__).resolve().parents[1]
 JANSEN = ROOT / "designs" / "jansen-leg.toml"

@@ -12,7 +12,7 @@ import pytest
 import linkfab
 from linkfab import geometry as geo
 from linkfab import layers
-from linkfab.cli import main
+from linkfab.cli.main import main
 from linkfab.errors import LayeringError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -61,7 +61,7 @@ def test_layers_plot_is_written_when_no_stack_exists(tmp_path, capsys):
 
 
 def test_no_stack_figure_highlights_the_pin_and_part_at_the_sample_where_they_meet():
-    from linkfab.cli_layers import no_stack_figure
+    from linkfab.cli.layers import no_stack_figure
 
     lk = linkfab.load(FIX / "layers-pinned-infeasible.toml")
     m, err = _no_stack(lk, samples=36)
@@ -110,7 +110,7 @@ def test_no_stack_figure_shows_a_collision_between_samples_at_its_own_pose(tmp_p
     (c,) = err.conflicts
     assert {c.a, c.b} == {"crank", "post"} and c.sample == 0 and 0 < c.angle < m.angles[1]
 
-    from linkfab.cli_layers import no_stack_figure
+    from linkfab.cli.layers import no_stack_figure
 
     fig = no_stack_figure(lk, m, err)
     assert f"no collision-free stack: {c.a} meets {c.b} at sample 0" in _title(fig)
@@ -135,7 +135,7 @@ def test_no_stack_without_pinned_layers_draws_the_first_rule_named(tmp_path, cap
     assert "no collision-free stack of layers exists" in capsys.readouterr().err
     assert _red_pixels(png) > 1000
 
-    from linkfab.cli_layers import no_stack_figure
+    from linkfab.cli.layers import no_stack_figure
 
     lk = linkfab.load(design)
     m, err = _no_stack(lk, samples=36)
@@ -170,7 +170,7 @@ def _joint_markers(fig):
 
 
 def test_lockup_plot_shows_the_last_valid_pose_and_marks_the_joint(tmp_path, capsys):
-    from linkfab.plot import motion_figure
+    from linkfab.present.figures import motion_figure
 
     design = _lockup_fourbar(tmp_path)
     png = tmp_path / "lock.png"
@@ -192,7 +192,7 @@ def test_lockup_plot_shows_the_last_valid_pose_and_marks_the_joint(tmp_path, cap
 
 
 def test_lockup_plot_marks_the_joint_that_fails_not_those_placed_from_it(tmp_path):
-    from linkfab.plot import motion_figure
+    from linkfab.present.figures import motion_figure
 
     # Jansen leg with a longer crank: D (from A and B) cannot be placed at 150°, and F, G
     # (placed from D) are undefined there too; only D is the cause

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 import linkfab
-from linkfab.cli import main
-from linkfab.report import trace_stats
+from linkfab.cli.main import main
+from linkfab.present.motion import trace_stats
 
 ROOT = Path(__file__).resolve().parents[1]
 DESIGNS = ROOT / "designs"

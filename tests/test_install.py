@@ -115,7 +115,7 @@ from OCP.Standard import Standard_ConstructionError
 def broken(*a, **k):
     raise Standard_ConstructionError("gp_Dir() - input vector has zero norm")
 build123d.extrude = broken
-from linkfab.cli import main
+from linkfab.cli.main import main
 sys.exit(main(sys.argv[1:]))
 """
 

@@ -17,11 +17,10 @@ import numpy as np
 import pytest
 
 import linkfab
-
 from linkfab import interference as itf
-from linkfab.cli import main
+from linkfab.cli.main import main
 from linkfab.design import load
-from linkfab.errors import InterferenceError, LayeringError, LinkfabError
+from linkfab.errors import InterferenceError, LinkfabError
 from linkfab.motion import simulate
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 import linkfab
-from linkfab import export as X
 from linkfab import parts as P
+from linkfab.fabrication import export as X
 
 ROOT = Path(__file__).resolve().parent.parent
 SHEET = (300.0, 200.0)

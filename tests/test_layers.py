@@ -13,7 +13,7 @@ import pytest
 
 import linkfab
 from linkfab import layers, layers_solve
-from linkfab.cli import main
+from linkfab.cli.main import main
 from linkfab.errors import DesignError, LayeringError
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import linkfab
-from linkfab.cli import main
+from linkfab.cli.main import main
 from linkfab.errors import LockupError
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 
 import linkfab
-from linkfab import outdir
-from linkfab.cli import main
+from linkfab.cli.main import main
 from linkfab.errors import OutputError
+from linkfab.pipeline import outdir
 
 FIX = Path(__file__).parent / "fixtures"
 FOURBAR = FIX / "build-fourbar.toml"

@@ -10,7 +10,6 @@ worst case for pins and spacers), with the interference check skipped.
 
 from __future__ import annotations
 
-import importlib
 import sys
 import tempfile
 import time
@@ -21,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 t_import = time.perf_counter()
-B = importlib.import_module("linkfab.build")  # the module (linkfab.build is the function)
+import linkfab.pipeline.build as B
 from linkfab.errors import LayeringError
 
 t_import = time.perf_counter() - t_import

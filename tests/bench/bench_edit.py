@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 import linkfab
-from linkfab.edit import EditProblem, edit, one_blas_thread, read_spec, spec_from_dict
+from linkfab.editing.editor import EditProblem, edit, one_blas_thread, read_spec, spec_from_dict
 
 JANSEN = ROOT / "designs" / "jansen-leg.toml"
 FIX = ROOT / "tests" / "fixtures"

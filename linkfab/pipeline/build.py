@@ -21,10 +21,9 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from . import outdir
-from .cycle import DEFAULT_MIN_MARGIN
-from .design import Linkage, load
-from .errors import (
+from linkfab.cycle import DEFAULT_MIN_MARGIN
+from linkfab.design import Linkage, load
+from linkfab.errors import (
     EXIT_TERMINATED,
     InterferenceError,
     LayeringError,
@@ -36,6 +35,7 @@ from .errors import (
     signals_deferred,
     stage,
 )
+from linkfab.pipeline import outdir
 
 CHECK_ERRORS = (LockupError, MarginError, LayeringError, InterferenceError)  # the design fails a check
 
@@ -63,7 +63,7 @@ class BuildOptions:
     min_margin: float = DEFAULT_MIN_MARGIN
 
     def validated(self) -> BuildOptions:
-        from .export import parse_size
+        from linkfab.fabrication.export import parse_size
 
         kerf = self.kerf
         if kerf is not None:
@@ -166,8 +166,8 @@ STAGES = (
 def stages(lk: Linkage, out: Path, opts: BuildOptions, timer: _Timer) -> BuildResult:
     """The pipeline, in order; each stage is timed by `timer`. Nothing is written before
     the last stage, and that one writes into a folder renamed to `out` when complete."""
-    from .motion import simulate
-    from .parts import make_parts
+    from linkfab.motion import simulate
+    from linkfab.parts import make_parts
 
     motion = timer("simulate", lambda: simulate(lk))  # LockupError at the first bad sample
     cycle = timer("cycle check", lambda: _cycle_check(lk, motion, opts))  # MarginError
@@ -185,7 +185,7 @@ def stages(lk: Linkage, out: Path, opts: BuildOptions, timer: _Timer) -> BuildRe
 
 
 def _cycle_check(lk: Linkage, motion: Any, opts: BuildOptions) -> dict:
-    from .cycle import check_cycle
+    from linkfab.cycle import check_cycle
 
     return check_cycle(lk, motion, min_margin=opts.min_margin)
 
@@ -198,7 +198,7 @@ def _import_cad() -> None:
 
 
 def _layering(lk: Linkage, motion: Any) -> Any:
-    from .layers import assign_layers
+    from linkfab.layers import assign_layers
 
     lay = assign_layers(lk, motion)
     if getattr(lay, "feasible", True) is False:
@@ -207,7 +207,7 @@ def _layering(lk: Linkage, motion: Any) -> Any:
 
 
 def _layout(lk: Linkage, ps: Any, opts: BuildOptions) -> list:
-    from . import export
+    from linkfab.fabrication import export
 
     fab = lk.fabrication
     if fab.process == "laser":
@@ -217,7 +217,7 @@ def _layout(lk: Linkage, ps: Any, opts: BuildOptions) -> list:
 
 
 def _interference(res: BuildResult) -> Any:
-    from .interference import check_interference
+    from linkfab.interference import check_interference
 
     rep = check_interference(res)
     if not rep.ok:
@@ -246,7 +246,7 @@ def _write(res: BuildResult, cycle: dict, timer: _Timer) -> BuildResult:
 
 def _write_all(res: BuildResult, cycle: dict, d: Path) -> dict:
     """Write every file of the build into folder `d`; returns the report (files hashed)."""
-    from . import export
+    from linkfab.fabrication import export
 
     lk, ps = res.linkage, res.parts
     (d / "parts").mkdir()
@@ -308,8 +308,8 @@ def _write_all(res: BuildResult, cycle: dict, d: Path) -> dict:
 
 
 def _report(res: BuildResult, cycle: dict, part_files: dict, sheets_info: list) -> dict:
-    from . import __version__
-    from .versions import versions
+    from linkfab import __version__
+    from linkfab.versions import versions
 
     lk, lay, opts = res.linkage, res.layering, res.options
     fab = asdict(lk.fabrication)
@@ -801,7 +801,7 @@ def failure_details(items: Sequence[BatchItem]) -> str:
 
 def write_batch_log(items: Sequence[BatchItem], out_dir: str | Path) -> Path:
     """OUT/batch.log: the summary table, then each failure's whole reason."""
-    from .cli import write_text_atomic
+    from linkfab.cli.main import write_text_atomic
 
     path = Path(out_dir) / "batch.log"
     details = failure_details(items)

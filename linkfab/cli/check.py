@@ -11,13 +11,13 @@ import argparse
 import json
 import sys
 
-from .cli import EXIT_FAIL, EXIT_OK, check_outputs, write_text_atomic
-from .errors import LayeringError
+from linkfab.cli.main import EXIT_FAIL, EXIT_OK, check_outputs, write_text_atomic
+from linkfab.errors import LayeringError
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from .design import load
-    from .interference import check_interference
+    from linkfab.design import load
+    from linkfab.interference import check_interference
 
     check_outputs(args.json)
     lk = load(args.design)

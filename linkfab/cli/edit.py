@@ -20,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import design
-from .cli import EXIT_FAIL, EXIT_OK, check_outputs, write_atomic, write_text_atomic
-from .edit import EditResult, edit, read_spec
-from .errors import InternalError, OutputError
-from .motion import simulate
+from linkfab import design
+from linkfab.cli.main import EXIT_FAIL, EXIT_OK, check_outputs, write_atomic, write_text_atomic
+from linkfab.editing.editor import EditResult, edit, read_spec
+from linkfab.errors import InternalError, OutputError
+from linkfab.motion import simulate
 
 
 def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
@@ -112,7 +112,7 @@ def plot_edit(res: EditResult, path) -> None:
     import matplotlib.pyplot as plt
     from matplotlib.patches import Rectangle
 
-    from .plot import draw_linkage
+    from linkfab.present.figures import draw_linkage
 
     old, new = res.original, res.linkage
     spec = res.spec

@@ -7,10 +7,10 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 
-from .design import Linkage
-from .geometry import convex_hull
-from .motion import Motion
-from .plan import plan
+from linkfab.design import Linkage
+from linkfab.geometry import convex_hull
+from linkfab.motion import Motion
+from linkfab.plan import plan
 
 
 def draw_linkage(ax, lk: Linkage, pos: np.ndarray, *, color=None, alpha=1.0, label=None,

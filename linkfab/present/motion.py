@@ -6,9 +6,9 @@ import io
 
 import numpy as np
 
-from .design import Linkage
-from .motion import Motion
-from .plan import plan
+from linkfab.design import Linkage
+from linkfab.motion import Motion
+from linkfab.plan import plan
 
 
 def trace_stats(m: Motion, joint: str) -> dict:

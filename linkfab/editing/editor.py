@@ -30,8 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from .design import Linkage
-from .edit_spec import (  # noqa: F401  (re-exported: the spec is part of the edit API)
+from linkfab.design import Linkage
+from linkfab.editing.spec import (  # noqa: F401  (re-exported: the spec is part of the edit API)
     DEFAULT_ENCLOSURE_TOLERANCE,
     DEFAULT_MARGIN,
     DEFAULT_PRESERVE_TOLERANCE,
@@ -48,9 +48,9 @@ from .edit_spec import (  # noqa: F401  (re-exported: the spec is part of the ed
     read_spec,
     spec_from_dict,
 )
-from .errors import DesignError, EditError
-from .motion import Motion, simulate
-from .plan import plan
+from linkfab.errors import DesignError, EditError
+from linkfab.motion import Motion, simulate
+from linkfab.plan import plan
 
 BAR_TOLERANCE = 0.01  # mm: a bar length bound is met within this
 MARGIN_TOLERANCE = 1e-3  # the margin limit is met within 0.1 × this

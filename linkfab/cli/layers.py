@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import (
+from linkfab.cli.main import (
     EXIT_FAIL,
     EXIT_OK,
     check_outputs,
@@ -23,14 +23,14 @@ from .cli import (
     write_atomic,
     write_text_atomic,
 )
-from .design import Linkage
-from .errors import LayeringError
-from .layers import Conflict, Layering, _keepout
-from .motion import Motion
+from linkfab.design import Linkage
+from linkfab.errors import LayeringError
+from linkfab.layers import Conflict, Layering, _keepout
+from linkfab.motion import Motion
 
 
 def cmd_layers(args: argparse.Namespace) -> int:
-    from . import design, layers, motion
+    from linkfab import design, layers, motion
 
     check_outputs(args.json, png=(args.plot,))
     lk = design.load(args.design)
@@ -191,7 +191,7 @@ def plot_layers(lk: Linkage, positions: np.ndarray, lay: Layering, path: str | P
     from matplotlib.figure import Figure
     from matplotlib.patches import Polygon
 
-    from . import geometry as geo
+    from linkfab import geometry as geo
 
     mc = lay.min_clearance
     s = mc.sample if mc is not None else 0
@@ -286,8 +286,8 @@ def no_stack_figure(lk: Linkage, m: Motion, err: LayeringError):
     from matplotlib.figure import Figure
     from matplotlib.patches import Circle, Polygon
 
-    from . import geometry as geo
-    from . import motion
+    from linkfab import geometry as geo
+    from linkfab import motion
 
     c = _shown_conflict(err)
     phi = np.asarray(m.angles, float)

@@ -26,7 +26,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from .errors import OutputError
+from linkfab.errors import OutputError
 
 REPORT = "report.json"
 

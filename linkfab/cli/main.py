@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .cycle import DEFAULT_MIN_MARGIN
-from .errors import (
+from linkfab.cycle import DEFAULT_MIN_MARGIN
+from linkfab.errors import (
     EXIT_FAIL,
     EXIT_INTERNAL,
     EXIT_INTERRUPTED,
@@ -45,16 +45,18 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the `linkfab` console script; returns the exit code."""
     parser = _parser()
     args = parser.parse_args(argv)
-    if args.version:
-        from .versions import version_text
-
-        print(version_text())
-        return EXIT_OK
-    if not getattr(args, "func", None):
-        parser.print_help(sys.stderr)
-        return EXIT_USAGE
     stdout = sys.stdout
     sys.stdout = _QuietWhenClosed(stdout)  # `| head`: the files are still written
+    if args.version:
+        from linkfab.versions import version_text
+
+        print(version_text())
+        sys.stdout = stdout
+        return EXIT_OK
+    if not getattr(args, "func", None):
+        sys.stdout = stdout
+        parser.print_help(sys.stderr)
+        return EXIT_USAGE
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, on_sigterm)  # cleans up like Ctrl-C
     try:
@@ -206,12 +208,12 @@ def _positive_int(text: str) -> int:
 
 
 def _lazy(name: str) -> Callable[[argparse.Namespace], int]:
-    """Handler `cmd_<name>` of module `linkfab.cli_<name>`, imported only when run."""
+    """Handler `cmd_<name>` of module `linkfab.cli.<name>`, imported only when run."""
 
     def run(args: argparse.Namespace) -> int:
         import importlib
 
-        mod = importlib.import_module(f"linkfab.cli_{name}")
+        mod = importlib.import_module(f"linkfab.cli.{name}")
         return getattr(mod, f"cmd_{name}")(args)
 
     return run
@@ -283,7 +285,8 @@ def refuse_samples_on_profile(lk, samples: int | None) -> None:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from . import design, motion, report
+    from linkfab import design, motion
+    from linkfab.present import motion as report
 
     check_outputs(args.json, args.csv, png=(args.plot,))
     lk = design.load(args.design)
@@ -304,7 +307,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.csv:
         write_text_atomic(args.csv, report.motion_csv(lk, m))
     if args.plot:
-        from . import plot
+        from linkfab.present import figures as plot
 
         write_atomic(args.plot, lambda p: plot.plot_motion(lk, m, p))
     return EXIT_OK if m.complete else EXIT_FAIL

@@ -11,7 +11,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from .build import (
+from linkfab.cli.main import EXIT_FAIL, EXIT_OK
+from linkfab.pipeline.build import (
     CHECK_ERRORS,
     BuildOptions,
     build,
@@ -20,7 +21,6 @@ from .build import (
     summary_table,
     timings_text,
 )
-from .cli import EXIT_FAIL, EXIT_OK
 
 
 def cmd_build(args: argparse.Namespace) -> int:
@@ -67,8 +67,8 @@ def cmd_build(args: argparse.Namespace) -> int:
 
 def _note_unused_options(args: argparse.Namespace) -> None:
     """Say when an option cannot apply to a design's process (e.g. --kerf for fdm)."""
-    from .design import load
-    from .errors import LinkfabError
+    from linkfab.design import load
+    from linkfab.errors import LinkfabError
 
     laser_opts = [o for o, v in (("--sheet", args.sheet), ("--kerf", args.kerf)) if v is not None]
     fdm_opts = ["--bed"] if args.bed is not None else []

@@ -1,0 +1,1 @@
+"""Editing: move joints to meet motion goals with the exact derivatives."""

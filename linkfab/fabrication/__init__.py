@@ -1,0 +1,1 @@
+"""Fabrication: hardware, build123d parts, meshes and the exported files."""

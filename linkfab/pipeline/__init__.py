@@ -1,0 +1,1 @@
+"""The pipeline: the stages in order, batch builds, the output folder."""

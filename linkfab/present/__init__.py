@@ -1,0 +1,1 @@
+"""Presentation: text, JSON and figures of the results."""
