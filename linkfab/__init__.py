@@ -5,6 +5,9 @@ Pipeline: design (load) → plan (rule order) → motion (simulate, derivatives)
 Heavy CAD libraries load only when parts, exports or interference are used.
 """
 
+__version__ = "0.1.0"  # first: submodules (report.json) read it while the package loads
+
+
 from linkfab.cycle import check_cycle
 from linkfab.design import Component, Fabrication, Linkage, MotionSettings, Motor, load, loads
 from linkfab.editing.editor import EditProblem, EditResult, edit
@@ -24,10 +27,10 @@ from linkfab.errors import (
 from linkfab.interference import Collision, InterferenceReport, PairResult, check_interference
 from linkfab.layers import Clearance, Conflict, Layering, assign_layers
 from linkfab.motion import Motion, simulate
-from linkfab.pipeline.build import BatchItem, BuildOptions, BuildResult, build, build_many
+from linkfab.pipeline.batch import BatchItem, build_many
+from linkfab.pipeline.build import BuildResult, build
+from linkfab.pipeline.stages import BuildOptions, Verified, verify
 from linkfab.plan import Plan, Step, plan
-
-__version__ = "0.1.0"
 
 __all__ = [
     "BatchItem",
@@ -60,9 +63,11 @@ __all__ = [
     "PairResult",
     "Plan",
     "Step",
+    "Verified",
     "assign_layers",
     "build",
     "build_many",
+    "verify",
     "check_cycle",
     "check_interference",
     "edit",

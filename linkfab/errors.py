@@ -53,7 +53,16 @@ class LayeringError(CheckError, DesignError):
 
 
 class InterferenceError(CheckError):
-    """Fabricated parts collide somewhere in the motion cycle."""
+    """Fabricated parts collide somewhere in the motion cycle (or a part cannot be meshed
+    for the check).
+
+    Attributes:
+        report: the `InterferenceReport` with every collision, or None.
+    """
+
+    def __init__(self, message: str, *, report=None):
+        super().__init__(message)
+        self.report = report
 
 
 class EditError(DesignError):

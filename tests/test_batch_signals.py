@@ -16,7 +16,7 @@ from types import SimpleNamespace
 import psutil
 import pytest
 
-import linkfab.pipeline.build as B
+import linkfab.pipeline.batch as B
 from linkfab.errors import Terminated
 
 ROOT = Path(__file__).resolve().parents[1]

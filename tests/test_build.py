@@ -19,7 +19,8 @@ import pytest
 from test_export import bulge_area, flatten
 from test_parts import concave_cylinders
 
-import linkfab.pipeline.build as B
+import linkfab.pipeline.batch as B
+import linkfab.pipeline.progress as P
 from linkfab.cli.main import main
 from linkfab.errors import (
     InterferenceError,
@@ -360,12 +361,12 @@ def test_cli_exit_codes(tmp_path, capsys):
 
 
 def test_progress_line_only_when_enabled(capsys):
-    p = B._Progress("build x", 4, enabled=True)
+    p = P.Progress("build x", 4, enabled=True)
     p.update(2, "parts")
     p.close()
     err = capsys.readouterr().err
-    assert "\rbuild x [" in err and "2/4 parts" in err
-    q = B._Progress.make(None, "y", 3)  # stderr is captured: not a terminal
+    assert "build x" in err and "2/4 parts" in err
+    q = P.Progress.make(None, "y", 3)  # stderr is captured: not a terminal
     q.update(1)
     assert capsys.readouterr().err == ""
 

@@ -12,15 +12,10 @@ import sys
 from pathlib import Path
 
 from linkfab.cli.main import EXIT_FAIL, EXIT_OK
-from linkfab.pipeline.build import (
-    CHECK_ERRORS,
-    BuildOptions,
-    build,
-    build_many,
-    failure_details,
-    summary_table,
-    timings_text,
-)
+from linkfab.pipeline.batch import build_many, failure_details, summary_table
+from linkfab.pipeline.build import build
+from linkfab.pipeline.progress import timings_text
+from linkfab.pipeline.stages import CHECK_ERRORS, BuildOptions
 
 
 def cmd_build(args: argparse.Namespace) -> int:

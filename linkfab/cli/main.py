@@ -14,11 +14,9 @@ import json
 import os
 import signal
 import sys
-import tempfile
 import threading
 import traceback
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 
@@ -35,8 +33,8 @@ from linkfab.errors import (
     LinkfabError,
     exit_code,
     on_sigterm,
-    stage,
 )
+from linkfab.pipeline.outdir import check_outputs, write_atomic, write_text_atomic
 
 __all__ = ["EXIT_FAIL", "EXIT_INTERNAL", "EXIT_INTERRUPTED", "EXIT_OK", "EXIT_USAGE", "main"]
 
@@ -220,55 +218,6 @@ def _lazy(name: str) -> Callable[[argparse.Namespace], int]:
 
 
 # -- shared helpers for command handlers -------------------------------------------------
-
-
-def check_outputs(*paths: str | Path | None, png: tuple[str | Path | None, ...] = ()) -> None:
-    """Refuse unwritable output paths before any work is done (so that a bad `--plot`
-    never leaves the other files half-written). `png` paths must end in .png."""
-    for path in [*paths, *png]:
-        if path is None:
-            continue
-        p = Path(path)
-        parent = p.parent if str(p.parent) else Path(".")
-        if p.is_dir():
-            raise LinkfabError(f"cannot write {p}: it is a folder")
-        if not parent.is_dir():
-            raise LinkfabError(f"cannot write {p}: folder {parent} does not exist")
-        if not os.access(parent, os.W_OK):
-            raise LinkfabError(f"cannot write {p}: folder {parent} is not writable")
-    for path in png:
-        if path is not None and Path(path).suffix.lower() != ".png":
-            raise LinkfabError(f"--plot {path}: plots are PNG files; give a name ending in .png")
-
-
-def write_atomic(path: str | Path, write: Callable[[Path], None]) -> None:
-    """Call `write(tmp)` on a temporary file beside `path`, then rename it into place, so a
-    failure never leaves a half-written file. The file gets the usual permissions."""
-    path = Path(path)
-    check_outputs(path)
-    parent = path.parent if str(path.parent) else Path(".")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", dir=parent)
-        os.close(fd)
-    except OSError as e:
-        raise LinkfabError(f"cannot write {path}: {e.strerror}") from None
-    try:
-        with stage("write", str(path)):
-            write(Path(tmp))
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)  # mkstemp makes it private
-        os.replace(tmp, path)
-    except OSError as e:
-        Path(tmp).unlink(missing_ok=True)
-        raise LinkfabError(f"cannot write {path}: {e.strerror or e}") from None
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def write_text_atomic(path: str | Path, text: str) -> None:
-    write_atomic(path, lambda p: p.write_text(text, encoding="utf-8"))
 
 
 def refuse_samples_on_profile(lk, samples: int | None) -> None:

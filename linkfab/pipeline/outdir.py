@@ -23,10 +23,10 @@ import os
 import re
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from linkfab.errors import OutputError
+from linkfab.errors import OutputError, stage
 
 REPORT = "report.json"
 
@@ -255,3 +255,55 @@ class Staging:
         except BaseException:
             shutil.rmtree(self.tmp, ignore_errors=True)
             raise
+
+
+# -- single output files ---------------------------------------------------------------
+
+
+def check_outputs(*paths: str | Path | None, png: tuple[str | Path | None, ...] = ()) -> None:
+    """Refuse unwritable output paths before any work is done (so that a bad `--plot`
+    never leaves the other files half-written). `png` paths must end in .png."""
+    for path in [*paths, *png]:
+        if path is None:
+            continue
+        p = Path(path)
+        parent = p.parent if str(p.parent) else Path(".")
+        if p.is_dir():
+            raise OutputError(f"cannot write {p}: it is a folder")
+        if not parent.is_dir():
+            raise OutputError(f"cannot write {p}: folder {parent} does not exist")
+        if not os.access(parent, os.W_OK):
+            raise OutputError(f"cannot write {p}: folder {parent} is not writable")
+    for path in png:
+        if path is not None and Path(path).suffix.lower() != ".png":
+            raise OutputError(f"--plot {path}: plots are PNG files; give a name ending in .png")
+
+
+def write_atomic(path: str | Path, write: Callable[[Path], None]) -> None:
+    """Call `write(tmp)` on a temporary file beside `path`, then rename it into place, so a
+    failure never leaves a half-written file. The file gets the usual permissions."""
+    path = Path(path)
+    check_outputs(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", dir=parent)
+        os.close(fd)
+    except OSError as e:
+        raise OutputError(f"cannot write {path}: {e.strerror}") from None
+    try:
+        with stage("write", str(path)):
+            write(Path(tmp))
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)  # mkstemp makes it private
+        os.replace(tmp, path)
+    except OSError as e:
+        Path(tmp).unlink(missing_ok=True)
+        raise OutputError(f"cannot write {path}: {e.strerror or e}") from None
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_text_atomic(path: str | Path, text: str) -> None:
+    write_atomic(path, lambda p: p.write_text(text, encoding="utf-8"))

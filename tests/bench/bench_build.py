@@ -20,7 +20,8 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 t_import = time.perf_counter()
-import linkfab.pipeline.build as B
+import linkfab.pipeline.batch as B
+import linkfab.pipeline.progress as P
 from linkfab.errors import LayeringError
 
 t_import = time.perf_counter() - t_import
@@ -60,7 +61,7 @@ def main(paths):
                 f"{Path(p).name}: {wall:.2f} s wall, {len(res.parts)} parts, "
                 f"{res.layering.count} layers, {len(res.files) + 1} files{note}"
             )
-            print(B.timings_text(res.timings))
+            print(P.timings_text(res.timings))
 
 
 if __name__ == "__main__":
