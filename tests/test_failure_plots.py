@@ -61,7 +61,7 @@ def test_layers_plot_is_written_when_no_stack_exists(tmp_path, capsys):
 
 
 def test_no_stack_figure_highlights_the_pin_and_part_at_the_sample_where_they_meet():
-    from linkfab.cli.layers import no_stack_figure
+    from linkfab.present.figures import no_stack_figure
 
     lk = linkfab.load(FIX / "layers-pinned-infeasible.toml")
     m, err = _no_stack(lk, samples=36)
@@ -110,7 +110,7 @@ def test_no_stack_figure_shows_a_collision_between_samples_at_its_own_pose(tmp_p
     (c,) = err.conflicts
     assert {c.a, c.b} == {"crank", "post"} and c.sample == 0 and 0 < c.angle < m.angles[1]
 
-    from linkfab.cli.layers import no_stack_figure
+    from linkfab.present.figures import no_stack_figure
 
     fig = no_stack_figure(lk, m, err)
     assert f"no collision-free stack: {c.a} meets {c.b} at sample 0" in _title(fig)
@@ -135,7 +135,7 @@ def test_no_stack_without_pinned_layers_draws_the_first_rule_named(tmp_path, cap
     assert "no collision-free stack of layers exists" in capsys.readouterr().err
     assert _red_pixels(png) > 1000
 
-    from linkfab.cli.layers import no_stack_figure
+    from linkfab.present.figures import no_stack_figure
 
     lk = linkfab.load(design)
     m, err = _no_stack(lk, samples=36)

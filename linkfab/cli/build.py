@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from linkfab.cli.main import EXIT_FAIL, EXIT_OK
+from linkfab.errors import EXIT_FAIL, EXIT_OK
 from linkfab.pipeline.batch import build_many, failure_details, summary_table
 from linkfab.pipeline.build import build
 from linkfab.pipeline.progress import timings_text

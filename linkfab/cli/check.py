@@ -11,8 +11,8 @@ import argparse
 import json
 import sys
 
-from linkfab.cli.main import EXIT_FAIL, EXIT_OK, check_outputs, write_text_atomic
-from linkfab.errors import LayeringError
+from linkfab.errors import EXIT_FAIL, EXIT_OK, LayeringError
+from linkfab.pipeline.outdir import check_outputs, write_text_atomic
 
 
 def cmd_check(args: argparse.Namespace) -> int:

@@ -18,13 +18,12 @@ import os
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from linkfab import design
-from linkfab.cli.main import EXIT_FAIL, EXIT_OK, check_outputs, write_atomic, write_text_atomic
 from linkfab.editing.editor import EditResult, edit, read_spec
-from linkfab.errors import InternalError, OutputError
+from linkfab.errors import EXIT_FAIL, EXIT_OK, InternalError, OutputError
 from linkfab.motion import simulate
+from linkfab.pipeline.outdir import check_outputs, write_atomic, write_text_atomic
+from linkfab.present.figures import plot_edit
 
 
 def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
@@ -101,66 +100,3 @@ def _check_working(res: EditResult, text: str, out: str) -> None:
     if not ok:  # pragma: no cover (see above)
         cause = AssertionError("the edited design does not read back as edited; not written")
         raise InternalError("edit", str(out), cause)
-
-
-def plot_edit(res: EditResult, path) -> None:
-    """Overlay the old (grey, dashed) and new linkage at sample 0 and their trace paths;
-    mark target points, dragged joints and the enclosure box. Writes a PNG to `path`."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Rectangle
-
-    from linkfab.present.figures import draw_linkage
-
-    old, new = res.original, res.linkage
-    spec = res.spec
-    fig, ax = plt.subplots(figsize=(8, 7), dpi=100)
-    shown = list(res.after.trace_boxes)
-    m_old = simulate(old, strict=False)
-    for lk, m, style, alpha, label in (
-        (old, m_old, "--", 0.45, "before"),
-        (new, res.motion, "-", 1.0, "after"),
-    ):
-        colour = "0.5" if label == "before" else "C0"
-        draw_linkage(ax, lk, lk.initial, color=colour, alpha=alpha, ls=style)
-        for j in shown:
-            trace = m.positions[:, lk.joint_index(j), :]
-            loop = np.vstack([trace, trace[:1]])
-            ax.plot(
-                loop[:, 0],
-                loop[:, 1],
-                style,
-                lw=1.2,
-                alpha=alpha,
-                color="0.5" if label == "before" else "C1",
-                label=f"{j} {label}",
-            )
-    for k, n in enumerate(new.joint_names):
-        ax.annotate(n, new.initial[k], textcoords="offset points", xytext=(4, 4), fontsize=8)
-    for t in spec.targets:
-        p = np.array(t.points)
-        ax.plot(p[:, 0], p[:, 1], "x", color="C3", ms=7, mew=2, label=f"target {t.joint}")
-    for mv in spec.moves:
-        a = old.initial[old.joint_index(mv.joint)]
-        ax.annotate("", xy=mv.to, xytext=a, arrowprops={"arrowstyle": "->", "color": "C3"})
-    enc = spec.enclosure
-    if enc is not None:
-        box = res.after.box if enc.shrink is not None else np.array([enc.min, enc.max])
-        ax.add_patch(
-            Rectangle(
-                box[0], *(box[1] - box[0]), fill=False, ec="C2", ls=":", lw=1.5, label="enclosure"
-            )
-        )
-    ax.set_aspect("equal")
-    ax.grid(True, lw=0.3)
-    ax.set_xlabel("x (mm)")
-    ax.set_ylabel("y (mm)")
-    ax.set_title(f"{new.name}: {'goals met' if res.met else 'stopped short'}", fontsize=10)
-    handles, labels = ax.get_legend_handles_labels()
-    uniq = dict(zip(labels, handles))
-    ax.legend(uniq.values(), uniq.keys(), fontsize=8, loc="best")
-    fig.tight_layout()
-    fig.savefig(path, format="png")
-    plt.close(fig)

@@ -10,15 +10,12 @@ are one `linkfab:` line on stderr; `--debug` adds the traceback. Heavy libraries
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import signal
 import sys
 import threading
 import traceback
 from collections.abc import Callable
-
-import numpy as np
 
 from linkfab.cycle import DEFAULT_MIN_MARGIN
 from linkfab.errors import (
@@ -34,7 +31,6 @@ from linkfab.errors import (
     exit_code,
     on_sigterm,
 )
-from linkfab.pipeline.outdir import check_outputs, write_atomic, write_text_atomic
 
 __all__ = ["EXIT_FAIL", "EXIT_INTERNAL", "EXIT_INTERRUPTED", "EXIT_OK", "EXIT_USAGE", "main"]
 
@@ -156,7 +152,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--json", metavar="FILE", help="write trajectories as JSON")
     s.add_argument("--csv", metavar="FILE", help="write trajectories as CSV")
     s.add_argument("--plot", metavar="FILE.png", help="plot the linkage and its traces")
-    s.set_defaults(func=cmd_simulate)
+    s.set_defaults(func=_lazy("simulate"))
 
     s = sub.add_parser("layers", help="assign parts to collision-free layers")
     s.add_argument("design")
@@ -218,48 +214,6 @@ def _lazy(name: str) -> Callable[[argparse.Namespace], int]:
 
 
 # -- shared helpers for command handlers -------------------------------------------------
-
-
-def refuse_samples_on_profile(lk, samples: int | None) -> None:
-    """`--samples` makes a uniform profile; a design with an explicit `angles` profile
-    would silently lose it (an oscillating crank turned fully), so that is refused."""
-    if samples is not None and lk.motion.angles is not None:
-        raise LinkfabError(
-            f"--samples {samples}: {lk.source} has an explicit [motion] angles profile "
-            f"({len(lk.motion.angles)} angles); --samples applies to uniform profiles only"
-        )
-
-
-# -- simulate ------------------------------------------------------------------------------
-
-
-def cmd_simulate(args: argparse.Namespace) -> int:
-    from linkfab import design, motion
-    from linkfab.present import motion as report
-
-    check_outputs(args.json, args.csv, png=(args.plot,))
-    lk = design.load(args.design)
-    refuse_samples_on_profile(lk, args.samples)
-    m = motion.simulate(lk, samples=args.samples, strict=False)
-    print(report.simulate_summary(lk, m))
-    if not m.complete:
-        la = report.cycle_summary(lk, m)["locks_at"]
-        print(f"linkfab: {lk.source}: the motion cycle locks up at sample {la['sample']} "
-              f"({la['angle_deg']:.3f}°): cannot place {', '.join(la['joints'])}", file=sys.stderr)
-    low = np.nanmin(m.margin) if m.complete and m.triangle_margins.shape[-1] else None
-    if low is not None and low < DEFAULT_MIN_MARGIN:
-        print(f"  warning: margin below {DEFAULT_MIN_MARGIN}: `linkfab build` refuses this design "
-              "unless --min-margin is lowered")
-    if args.json:
-        # no indent: the C encoder (indent forces the pure-Python one, 100x slower)
-        write_text_atomic(args.json, json.dumps(report.motion_dict(lk, m)) + "\n")
-    if args.csv:
-        write_text_atomic(args.csv, report.motion_csv(lk, m))
-    if args.plot:
-        from linkfab.present import figures as plot
-
-        write_atomic(args.plot, lambda p: plot.plot_motion(lk, m, p))
-    return EXIT_OK if m.complete else EXIT_FAIL
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,16 +1,24 @@
-"""Matplotlib figures of a linkage (imported only by commands that plot)."""
+"""Every figure of linkfab (matplotlib; imported only by commands that plot): the motion
+and its lock-up, the layer stack and the no-stack picture, the edit's before and after."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 import numpy as np
 
 from linkfab.design import Linkage
+from linkfab.errors import LayeringError
 from linkfab.geometry import convex_hull
-from linkfab.motion import Motion
+from linkfab.layers import Conflict, Layering, _keepout
+from linkfab.motion import Motion, simulate
 from linkfab.plan import plan
+
+if TYPE_CHECKING:
+    from linkfab.editing.editor import EditResult
 
 
 def draw_linkage(ax, lk: Linkage, pos: np.ndarray, *, color=None, alpha=1.0, label=None,
@@ -114,3 +122,255 @@ def plot_motion(lk: Linkage, m: Motion, path: str | Path) -> None:
     """PNG of the linkage with the paths of its trace joints (see `motion_figure`: sample
     0, or the last valid pose and the joint that fails when the cycle locks up)."""
     motion_figure(lk, m).savefig(path, format="png")
+
+
+def plot_layers(lk: Linkage, positions: np.ndarray, lay: Layering, path: str | Path) -> None:
+    """PNG of the footprints coloured by layer at the sample of least clearance (sample
+    0 if no two parts share a layer); pins drawn as discs, the closest pair outlined.
+
+    Args:
+        positions: the motion's poses, shape (n, J, 2).
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Polygon
+
+    from linkfab import geometry as geo
+
+    mc = lay.min_clearance
+    s = mc.sample if mc is not None else 0
+    pose = np.asarray(positions)[s]
+    fig = Figure(figsize=(8, 7), dpi=110)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    colours = [f"C{k % 10}" for k in range(lay.count)]
+    close = {mc.a, mc.b} if mc is not None else set()
+    for name in lk.components:
+        k = lay.layer[name]
+        poly = geo.footprint_outline(lk, name, positions=pose)
+        hot = name in close and not (mc.pin and name == mc.a)
+        ax.add_patch(
+            Polygon(
+                poly,
+                closed=True,
+                facecolor=colours[k],
+                alpha=0.45,
+                edgecolor="black" if hot else colours[k],
+                linewidth=2.0 if hot else 0.8,
+                zorder=1 + k,
+            )
+        )
+        c = poly.mean(axis=0)
+        ax.annotate(name, c, fontsize=7, ha="center", va="center", zorder=100)
+    rp = geo.pin_radius(lk)
+    keep = _keepout(lk)  # the disc the layering keeps clear: hardware and spacer rings
+    t = np.linspace(0, 2 * np.pi, 33)
+    for p in lay.pins:
+        x, y = pose[lk.joint_index(p)]
+        hot = mc is not None and mc.pin and p == mc.a
+        for r, style in ((rp, "-"), (keep[p][0], ":")):
+            ax.plot(
+                x + r * np.cos(t),
+                y + r * np.sin(t),
+                linestyle=style,
+                color="red" if hot else "black",
+                linewidth=1.5 if hot else 0.7,
+                zorder=90,
+            )
+    for k in range(lay.count):
+        ax.plot([], [], color=colours[k], linewidth=8, alpha=0.45, label=f"layer {k}")
+    title = f"{lk.name}: {lay.count} layers at sample {s}"
+    if mc is not None:
+        who = f"pin {mc.a}" if mc.pin else mc.a
+        title += f"\nleast clearance {mc.value:.2f} mm: {who} – {mc.b}"
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7, loc="best")
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.grid(True, linewidth=0.3)
+    fig.savefig(path, format="png")
+
+
+# -- no stack: the parts that meet ---------------------------------------------------------
+
+
+def _shown_conflict(err: LayeringError) -> Conflict | None:
+    """The rule the no-stack plot shows: the first one the error names where two parts
+    meet in the motion (a shared joint only when every rule named is one)."""
+    named = tuple(getattr(err, "conflicts", ()))
+    meet = [c for c in named if c.kind != "joint"]
+    return (meet or list(named) or [None])[0]
+
+
+def _conflict_text(lk: Linkage, c: Conflict) -> str:
+    """'<a> meets <b> at sample k' (or 'share joint J'), as in the error's message."""
+    if c.kind == "joint":
+        return f"{c.a} and {c.b} share joint {c.joint}"
+    if c.b in lk.pins and c.a in lk.pins:
+        return f"the hardware of pins {c.a} and {c.b} meets at sample {c.sample}"
+    who = f"pin {c.a}" if c.pin else c.a
+    return f"{who} meets {c.b} at sample {c.sample}"
+
+
+def no_stack_figure(lk: Linkage, m: Motion, err: LayeringError):
+    """The Figure `plot_no_stack` saves: every part's footprint (and each pin's disc)
+    drawn faintly at the pose where the first rule the error names is broken, and the
+    parts of that rule filled red with their names, under a title "no collision-free
+    stack: <a> meets <b> at sample k". For a pose between two samples (found by the
+    refinement) that pose is simulated at the rule's motor angle.
+
+    Artists of the culprits carry gid "conflict:<part>" (the footprint, or the pin's disc)
+    and "conflict-label:<part>" (their names), and each drawn footprint "part:<name>".
+
+    Args:
+        m: the motion the layering was checked on (unbatched, complete).
+        err: the LayeringError of `layers.assign_layers` (its `conflicts` and `pinned`).
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Circle, Polygon
+
+    from linkfab import geometry as geo
+    from linkfab import motion
+
+    c = _shown_conflict(err)
+    phi = np.asarray(m.angles, float)
+    s = c.sample if c is not None else 0
+    between = c is not None and c.kind != "joint" and not np.isclose(c.angle, phi[s],
+                                                                      rtol=0, atol=1e-12)
+    if between:
+        pose = motion.simulate(lk, angles=[c.angle], strict=True).positions[0]
+    else:
+        pose = np.asarray(m.positions)[s]
+    hot = set() if c is None else {c.b} | ({c.a} if not c.pin else set())
+    hot_pins = set() if c is None else ({c.a} if c.pin else set()) | (
+        {c.b} if c.b in lk.pins else set())
+    hot -= hot_pins
+    pinned = dict(getattr(err, "pinned", {}))
+
+    fig = Figure(figsize=(8, 7), dpi=110)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    for name in lk.components:
+        poly = geo.footprint_outline(lk, name, positions=pose)
+        red = name in hot
+        ax.add_patch(Polygon(
+            poly, closed=True, facecolor="red" if red else "0.75", alpha=0.5 if red else 0.25,
+            edgecolor="darkred" if red else "0.55", linewidth=1.8 if red else 0.6,
+            zorder=10 if red else 1, gid=f"conflict:{name}" if red else f"part:{name}",
+        ))
+        label = name + (f" (pinned: layer {pinned[name]})" if name in pinned else "")
+        ax.annotate(
+            label, poly.mean(axis=0), ha="center", va="center", zorder=100,
+            fontsize=9 if red else 7, color="darkred" if red else "0.45",
+            fontweight="bold" if red else "normal",
+            gid=f"conflict-label:{name}" if red else None,
+        )
+    rp = geo.pin_radius(lk)
+    keep = _keepout(lk)
+    for p in lk.pins:
+        x, y = pose[lk.joint_index(p)]
+        red = p in hot_pins
+        ax.add_patch(Circle((x, y), rp, fill=False, edgecolor="darkred" if red else "0.45",
+                            linewidth=1.2 if red else 0.5, zorder=20 if red else 2))
+        ax.add_patch(Circle(
+            (x, y), keep[p][0], facecolor="red" if red else "none", alpha=0.5 if red else 0.6,
+            edgecolor="darkred" if red else "0.55", linestyle="-" if red else ":",
+            linewidth=1.8 if red else 0.5, zorder=20 if red else 2,
+            gid=f"conflict:{p}" if red else None,
+        ))
+        if red:
+            ax.annotate(f"pin {p}", (x, y), textcoords="offset points", xytext=(0, 12),
+                        ha="center", fontsize=9, color="darkred", fontweight="bold", zorder=100,
+                        gid=f"conflict-label:{p}")
+    if c is None or c.kind == "joint":
+        title = "no collision-free stack" + ("" if c is None else f": {_conflict_text(lk, c)}")
+        sub = f"shown at sample {s} (motor angle {math.degrees(phi[s]):.3f}°)"
+    else:
+        title = f"no collision-free stack: {_conflict_text(lk, c)}"
+        sub = f"motor angle {math.degrees(c.angle):.3f}°"
+        if between:
+            sub += f", between samples {s} and {(s + 1) % len(phi)}"
+        else:
+            sub += f", clearance {c.clearance:.3f} mm"
+    more = len(getattr(err, "conflicts", ())) - 1
+    if more > 0:
+        sub += f"; {more} more rule{'s' if more != 1 else ''} in the message"
+    if pinned:
+        sub += "\npinned: " + ", ".join(f"{k} on layer {v}" for k, v in pinned.items())
+    ax.set_title(f"{lk.name}\n{title}\n{sub}", fontsize=9, color="darkred")
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.grid(True, linewidth=0.3)
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    fig.tight_layout()
+    return fig
+
+
+def plot_no_stack(lk: Linkage, m: Motion, err: LayeringError, path: str | Path) -> None:
+    """PNG of the parts that meet where no stack exists (see `no_stack_figure`)."""
+    no_stack_figure(lk, m, err).savefig(path, format="png")
+
+
+def plot_edit(res: EditResult, path) -> None:
+    """Overlay the old (grey, dashed) and new linkage at sample 0 and their trace paths;
+    mark target points, dragged joints and the enclosure box. Writes a PNG to `path`."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    from linkfab.present.figures import draw_linkage
+
+    old, new = res.original, res.linkage
+    spec = res.spec
+    fig, ax = plt.subplots(figsize=(8, 7), dpi=100)
+    shown = list(res.after.trace_boxes)
+    m_old = simulate(old, strict=False)
+    for lk, m, style, alpha, label in (
+        (old, m_old, "--", 0.45, "before"),
+        (new, res.motion, "-", 1.0, "after"),
+    ):
+        colour = "0.5" if label == "before" else "C0"
+        draw_linkage(ax, lk, lk.initial, color=colour, alpha=alpha, ls=style)
+        for j in shown:
+            trace = m.positions[:, lk.joint_index(j), :]
+            loop = np.vstack([trace, trace[:1]])
+            ax.plot(
+                loop[:, 0],
+                loop[:, 1],
+                style,
+                lw=1.2,
+                alpha=alpha,
+                color="0.5" if label == "before" else "C1",
+                label=f"{j} {label}",
+            )
+    for k, n in enumerate(new.joint_names):
+        ax.annotate(n, new.initial[k], textcoords="offset points", xytext=(4, 4), fontsize=8)
+    for t in spec.targets:
+        p = np.array(t.points)
+        ax.plot(p[:, 0], p[:, 1], "x", color="C3", ms=7, mew=2, label=f"target {t.joint}")
+    for mv in spec.moves:
+        a = old.initial[old.joint_index(mv.joint)]
+        ax.annotate("", xy=mv.to, xytext=a, arrowprops={"arrowstyle": "->", "color": "C3"})
+    enc = spec.enclosure
+    if enc is not None:
+        box = res.after.box if enc.shrink is not None else np.array([enc.min, enc.max])
+        ax.add_patch(
+            Rectangle(
+                box[0], *(box[1] - box[0]), fill=False, ec="C2", ls=":", lw=1.5, label="enclosure"
+            )
+        )
+    ax.set_aspect("equal")
+    ax.grid(True, lw=0.3)
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_title(f"{new.name}: {'goals met' if res.met else 'stopped short'}", fontsize=10)
+    handles, labels = ax.get_legend_handles_labels()
+    uniq = dict(zip(labels, handles))
+    ax.legend(uniq.values(), uniq.keys(), fontsize=8, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, format="png")
+    plt.close(fig)
