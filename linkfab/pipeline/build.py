@@ -138,13 +138,7 @@ def _write_all(res: BuildResult, d: Path) -> dict:
                 export.write_dxf(sh, labels, d / "sheets" / f"sheet-{sh.index}.dxf")
             with stage("write", f"sheets/sheet-{sh.index}.svg"):
                 export.write_svg(sh, labels, d / "sheets" / f"sheet-{sh.index}.svg")
-            sheets_info.append(
-                {
-                    "file": f"sheets/sheet-{sh.index}",
-                    "size": list(sh.size),
-                    "parts": [pl.name for pl in sh.placements],
-                }
-            )
+            sheets_info.append(_sheet_info(sh, f"sheets/sheet-{sh.index}"))
     else:
         import trimesh
 
@@ -154,13 +148,7 @@ def _write_all(res: BuildResult, d: Path) -> dict:
         for sh in res.sheets:
             with stage("write", f"print/plate-{sh.index}.stl"):
                 export.write_plate_stl(sh, meshes, d / "print" / f"plate-{sh.index}.stl")
-            sheets_info.append(
-                {
-                    "file": f"print/plate-{sh.index}.stl",
-                    "size": list(sh.size),
-                    "parts": [pl.name for pl in sh.placements],
-                }
-            )
+            sheets_info.append(_sheet_info(sh, f"print/plate-{sh.index}.stl"))
     (d / "bom.csv").write_text(export.bom_csv(ps), encoding="utf-8")
     rep = report_dict(res.verified, part_files, sheets_info)
     rep["files"] = {
@@ -169,6 +157,11 @@ def _write_all(res: BuildResult, d: Path) -> dict:
         if f.is_file()
     }
     return rep
+
+
+def _sheet_info(sh: Sheet, file: str) -> dict:
+    """report.json's entry of one sheet or print plate."""
+    return {"file": file, "size": list(sh.size), "parts": [pl.name for pl in sh.placements]}
 
 
 def _stem(linkage: Linkage | str | Path) -> str:
