@@ -22,6 +22,7 @@ from test_parts import concave_cylinders
 import linkfab.pipeline.batch as B
 import linkfab.pipeline.progress as P
 from linkfab.cli.main import main
+from linkfab.motion import simulate
 from linkfab.errors import (
     InterferenceError,
     InternalError,
@@ -420,7 +421,13 @@ def test_cli_batch_in_parallel(tmp_path, capsys):
 
 
 def test_python_api_matches_the_interference_contract(jansen):
-    res, _, _ = jansen
-    for name in ("linkage", "motion", "layering", "parts", "files", "out_dir", "report"):
-        assert getattr(res, name) is not None
+    res, out, _ = jansen
+    assert res.report == json.loads((out / "report.json").read_text())
+    assert res.report["interference"] == res.interference.to_dict()
+    assert res.report["layering"]["count"] == res.layering.count == 5
+    assert res.out_dir == out and set(res.files) == set(res.report["files"])
+    for rel, digest in res.files.items():
+        assert hashlib.sha256((out / rel).read_bytes()).hexdigest() == digest
+    np.testing.assert_array_equal(res.motion.positions, simulate(res.linkage).positions)
+    assert [p.name for p in res.parts] == [p["name"] for p in res.report["parts"]]
     assert math.isfinite(res.report["interference"]["min_clearance"]["clearance"])
