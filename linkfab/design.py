@@ -29,6 +29,9 @@ MAX_NAME = 64  # characters of a joint or component name (it names files: parts/
 MAX_TITLE = 200  # characters of the design's `name`
 MAX_JOINTS = 200
 MAX_COMPONENTS = 200
+MAX_LAYER = 499  # a component's pinned `layer` (0-based): a stack of at most 500 layers
+MAX_REACH = 16  # layers a pin's bolt head or nut may reach past its span (sheets much
+# thinner than the hardware make stacks of hundreds of layers and spacers)
 MAX_COORD = 1e5  # mm: |x|, |y| of a joint (100 m)
 MAX_SAMPLES = 100_000  # samples (or angles) of a cycle
 MAX_ANGLE = 1e6  # degrees in an angles profile
@@ -41,6 +44,10 @@ FAB_RANGES = {  # key: (lowest, highest) in mm, inclusive
     "layer_gap": (0.0, 100.0),
     "kerf": (0.0, 5.0),
 }
+
+MIN_WEB = 0.5  # mm of material between two holes of a part, and between a hole and the
+# outline: bar_width >= pin_diameter + clearance + 2·MIN_WEB
+SHAFT_FLAT = 0.75  # the flat of the D-shaped motor-shaft hole sits at SHAFT_FLAT·radius
 
 _TOP_KEYS = {"format", "name", "joints", "components", "motors", "motion", "fabrication"}
 _COMPONENT_KEYS = {"joints", "fixed", "layer"}
@@ -330,7 +337,10 @@ def from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Linkage:
             err(f"component '{cname}': 'fixed' must be true or false")
         layer = c.get("layer")
         if layer is not None and (isinstance(layer, bool) or not isinstance(layer, int) or layer < 0):
-            err(f"component '{cname}': 'layer' must be an integer >= 0, got {layer!r}")
+            err(f"component '{cname}': 'layer' must be an integer >= 0, got {_short(layer)}")
+        if layer is not None and layer > MAX_LAYER:
+            err(f"component '{cname}': layer = {_short(layer)} is above the highest layer "
+                f"{MAX_LAYER} (layers are counted from 0)")
         components[cname] = Component(cname, tuple(js), fixed, layer)
 
     motors_raw = data.get("motors", [])
@@ -469,6 +479,25 @@ def _fabrication(err: ErrorAt, f: Any) -> Fabrication:
             f"[fabrication] bar_width {fab.bar_width} leaves no material around holes of "
             f"{fab.hole_diameter} (pin_diameter + clearance)"
         )
+    from .hardware import fastener, keepout_layers  # (hardware imports this module)
+
+    reach = keepout_layers(fab)
+    if max(reach) > MAX_REACH:
+        f = fastener(fab)
+        side, mm = ("nut", f.below) if reach[0] >= reach[1] else ("head", f.above)
+        err(
+            f"[fabrication] thickness {fab.thickness:g} + layer_gap {fab.layer_gap:g} mm per "
+            f"layer: the {f.size} {side} side ({mm:g} mm) reaches {max(reach)} layers past a "
+            f"pin's span; at most {MAX_REACH} are allowed (thicker parts or a larger "
+            "layer_gap)"
+        )
+    if fab.bar_width - fab.hole_diameter < 2 * MIN_WEB:
+        err(
+            f"[fabrication] bar_width {fab.bar_width:g} leaves "
+            f"{(fab.bar_width - fab.hole_diameter) / 2:.3g} mm of material around holes of "
+            f"{fab.hole_diameter:g} mm (pin_diameter + clearance); at least {MIN_WEB:g} mm is "
+            f"needed: bar_width >= {fab.hole_diameter + 2 * MIN_WEB:g}"
+        )
     return fab
 
 
@@ -530,6 +559,16 @@ def _validate(lk: Linkage) -> None:
             err(f"{where}: speed {m.speed:g} does not make a whole number of turns per cycle "
                 "of the uniform profile, so the last sample does not lead back to the first; "
                 "use an integer speed or an explicit [motion] angles profile")
+    fab = lk.fabrication
+    if fab.process == "laser":  # the cut holes are drawn kerf/2 smaller: they must stay open
+        shaft = bool(lk.motors)
+        room = fab.hole_diameter * (SHAFT_FLAT if shaft else 1.0)
+        if fab.kerf >= room:
+            what = (f"the flat of the D-shaped motor-shaft hole ({SHAFT_FLAT:g} x the radius of "
+                    f"{fab.hole_diameter / 2:g} mm from its centre)" if shaft
+                    else f"the holes of {fab.hole_diameter:g} mm")
+            err(f"[fabrication] kerf = {fab.kerf:g} closes {what}: the kerf must be less than "
+                f"{room:g} mm")
     seen_t: set[str] = set()
     for t in lk.motion.trace:
         if t not in known:

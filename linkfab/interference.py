@@ -351,6 +351,50 @@ class InterferenceReport:
 # -- the check ---------------------------------------------------------------------------------
 
 
+MAX_PAIR_POSES = 10_000_000
+"""The most pair-poses one check tests (pairs of parts × poses): about 1.3 µs each; a
+check beyond it is refused before meshing (README "Limits"): fewer poses (--poses)."""
+MAX_PAIRS = 400_000
+"""The most pairs of parts one check tests (about 50 µs each, whatever the poses)."""
+_BOX_BLOCK = 1 << 20  # pair-poses per block of the vectorised box test
+
+
+def _check_work(linkage: Linkage, poses: int, pairs: int, at_least: bool = False,
+                reserve: int = 0) -> None:
+    """Refuse a check of more than MAX_PAIRS pairs or MAX_PAIR_POSES pair-poses, naming
+    the poses (`reserve`: poses the check adds to a --poses count)."""
+    if pairs > MAX_PAIRS:
+        raise DesignError(
+            f"{linkage.source}: the interference check of this design would test "
+            f"{'at least ' if at_least else ''}{pairs} pairs of parts; at most {MAX_PAIRS} "
+            "are allowed (fewer parts, or fewer layers for the pins to cross: each empty "
+            "layer a pin crosses adds a spacer)"
+        )
+    if poses * pairs > MAX_PAIR_POSES:
+        most = max(1, MAX_PAIR_POSES // max(pairs, 1) - reserve)
+        raise DesignError(
+            f"{linkage.source}: {poses} poses are too many for the interference check of "
+            f"this design: it tests {'at least ' if at_least else ''}{pairs} pairs of parts "
+            f"at every pose ({poses * pairs / 1e6:.1f} million pair-poses, at most "
+            f"{MAX_PAIR_POSES / 1e6:g} million are allowed): check at most {most} poses"
+            f"{' (fewer still for the pairs of its other parts)' if at_least else ''} "
+            "(linkfab check --poses), or lower [motion] samples (a build checks every "
+            "sample)"
+        )
+
+
+def _pair_count(linkage: Linkage, parts: Sequence[Any]) -> int:
+    """The number of pairs `_pairs` tests, from the parts (no meshes needed)."""
+    drives = {(m.joint, m.drives) for m in linkage.motors}
+    comps = {c.name: set(c.joints) for c in linkage.components.values()}
+    n = 0
+    for i, a in enumerate(parts):
+        for b in parts[i + 1:]:
+            if not (_fastened(a, b, drives, comps) or _fastened(b, a, drives, comps)):
+                n += 1
+    return n
+
+
 def check_interference(
     build_or_linkage: Any,
     poses: int | Sequence[int] | None = None,
@@ -393,7 +437,7 @@ def check_interference(
             "check_interference: need 0 <= contact < search, resolution >= 0, "
             "0 < angular_tolerance <= 1, tolerance > 0 and jobs >= 1")
     tp = time.perf_counter()
-    linkage, motion, layering, built, note = _inputs(build_or_linkage)
+    linkage, motion, layering, built, note = _inputs(build_or_linkage, poses)
     t0 = time.perf_counter()
     parts = list(built if parts is None else parts)
     names = [str(p.name) for p in parts]
@@ -406,7 +450,9 @@ def check_interference(
     if pos.ndim != 3 or pos.shape[1:] != (len(linkage.joint_names), 2):
         raise DesignError(f"{linkage.source}: the interference check needs an unbatched "
                           f"motion (positions (n, {len(linkage.joint_names)}, 2)), got {pos.shape}")
-    samples = pose_samples(pos.shape[0], poses, _critical_samples(layering))
+    critical = _critical_samples(layering)
+    samples = pose_samples(pos.shape[0], poses, critical)
+    _check_work(linkage, len(samples), _pair_count(linkage, parts), reserve=len(critical))
     pos = pos[samples]
     if not np.all(np.isfinite(pos)):
         bad = int(samples[np.argmin(np.all(np.isfinite(pos), axis=(1, 2)))])
@@ -479,21 +525,30 @@ def broad_phase(meshes: Sequence[PartMesh], T: np.ndarray, pairs: Sequence[tuple
         return np.zeros((T.shape[0], 0))
     lo, hi = _world_boxes(meshes, T)  # (m, P, 3) each
     ia, ib = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
-    gap = np.maximum(0.0, np.maximum(lo[:, ib] - hi[:, ia], lo[:, ia] - hi[:, ib]))
-    box = np.sqrt(np.sum(gap * gap, axis=-1))  # (m, K)
+    box = np.empty((T.shape[0], len(pairs)))  # (m, K)
+    rows = max(1, _BOX_BLOCK // len(pairs))
+    for a in range(0, T.shape[0], rows):
+        la, ha = lo[a:a + rows], hi[a:a + rows]
+        gap = np.maximum(0.0, np.maximum(la[:, ib] - ha[:, ia], la[:, ia] - ha[:, ib]))
+        box[a:a + rows] = np.sqrt(np.sum(gap * gap, axis=-1))
     near = np.flatnonzero(np.min(box, axis=0) < search)
     if len(near):
         box[:, near] = np.maximum(box[:, near], _core_bound(meshes, T, ia[near], ib[near]))
     return box
 
 
-def _inputs(x: Any) -> tuple[Linkage, Any, Any, list, str]:
-    """(linkage, motion, layering, parts, note) from a BuildResult, a Linkage or a path."""
+def _inputs(x: Any, poses: Any = None) -> tuple[Linkage, Any, Any, list, str]:
+    """(linkage, motion, layering, parts, note) from a BuildResult, a Linkage or a path.
+    A Linkage whose components alone make too many pair-poses is refused before its
+    layering and parts are made."""
     if isinstance(x, (str, Path)):
         from .design import load
 
         x = load(x)
     if isinstance(x, Linkage):
+        C = len(x.components)
+        n = len(x.motion.phi())
+        _check_work(x, len(pose_samples(n, poses)), C * (C - 1) // 2, at_least=True)
         from .layers import assign_layers
         from .motion import simulate
         from .parts import make_parts

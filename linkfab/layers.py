@@ -37,6 +37,12 @@ poses simulated) up to `MAX_DEPTH` times, a pose found overlapping makes the pai
 conflict, and a step still not proven apart makes it a conflict too. So "no collision"
 holds for the continuous motion, not only at the samples.
 
+Pairs whose boxes over the whole cycle, grown by the parts' largest ρ, stay apart pass
+every one of those per-step tests, so they are left out first (steps where a part fails
+the midpoint check are bisected for that part alone): in a long linkage most pairs never
+come near each other. The rest costs (pairs left × samples) pair-samples; more than
+`MAX_PAIR_SAMPLES` are refused before the work, naming the samples.
+
 Assignment: whether any stack exists is decided first by an integer program over the
 order of the parts (scipy's HiGHS `milp`; splitting a layer, or spreading layers apart,
 keeps every rule, so a stack exists iff an order does); if none does, `LayeringError` names an irreducible set of
@@ -92,6 +98,12 @@ from .layers_solve import (  # noqa: F401  (solver internals, re-exported for te
 from .motion import Motion, closing_step, simulate
 
 MAX_DEPTH = 10  # bisections of a sampling step (1/1024 of it) before giving up on a pair
+MAX_PAIR_SAMPLES = 10_000_000
+"""The most pair-samples the sweep checks (pairs of parts that come near each other over
+the cycle × samples): about 2.6 µs and, at most, 100 bytes each; beyond it the layering
+is refused before the work (README "Limits")."""
+BLOCK = 1 << 20  # entries (sample × pair) each vectorised step of the sweep handles at once
+EXACT_BLOCK = 1 << 16  # edge pairs per exact-distance batch (a few kB of temporaries each)
 
 
 # -- results ---------------------------------------------------------------------------
@@ -299,6 +311,10 @@ class Sweep:
         rho: per step of the motion's sampling (step k: sample k to k+1, cyclic when
             closed) and part, the largest displacement of the part, shape (K, P).
         step_ok: whether the midpoint check holds for that step and part, shape (K, P).
+        cycle_gap: per pair, a lower bound of its clearance at every sample (the gap of
+            the two parts' boxes over the whole cycle), shape (Q,).
+        grow: per part, the largest ρ over the steps, shape (P,) (cycle_gap − grow_a −
+            grow_b bounds the continuous clearance when the midpoint check holds).
     """
 
     names: tuple[str, ...]
@@ -315,6 +331,8 @@ class Sweep:
     refined: int
     rho: np.ndarray
     step_ok: np.ndarray
+    cycle_gap: np.ndarray | None = None
+    grow: np.ndarray | None = None
 
 
 def _keepout(lk: Linkage) -> dict[str, tuple[float, tuple[int, int]]]:
@@ -372,13 +390,16 @@ def _distance(pos, s, a, b, hulls, sizes, radius) -> np.ndarray:
     out = np.empty(len(s))
     if not len(s):
         return out
-    key = sizes[a] * 64 + sizes[b]
+    key = sizes[a] * (int(sizes.max()) + 1) + sizes[b]
     for kv in np.unique(key):
-        m = np.nonzero(key == kv)[0]
-        ha, hb = int(sizes[a[m[0]]]), int(sizes[b[m[0]]])
-        A = pos[s[m, None], hulls[a[m], :ha]]
-        B = pos[s[m, None], hulls[b[m], :hb]]
-        out[m] = geo.footprint_distance(A, 0.0, B, 0.0) - radius[a[m]] - radius[b[m]]
+        mm = np.nonzero(key == kv)[0]
+        ha, hb = int(sizes[a[mm[0]]]), int(sizes[b[mm[0]]])
+        step = max(1, EXACT_BLOCK // (ha * hb))  # the edge-pair temporaries stay small
+        for c in range(0, len(mm), step):
+            m = mm[c:c + step]
+            A = pos[s[m, None], hulls[a[m], :ha]]
+            B = pos[s[m, None], hulls[b[m], :hb]]
+            out[m] = geo.footprint_distance(A, 0.0, B, 0.0) - radius[a[m]] - radius[b[m]]
     return out
 
 
@@ -416,20 +437,62 @@ def sweep(linkage: Linkage, phi: np.ndarray, positions: np.ndarray,
     tol = 1e-9 * (1.0 + float(np.abs(pos).max()))
     ra, rb = radius[qa], radius[qb]
 
+    npart = len(names)
+    per = max(1, BLOCK // (npart * hulls.shape[1]))  # poses per block of hull arrays
+
     def level(ph0, ph1, P0, P1, origin):
         """Midpoint poses, per-part step displacement ρ (S, P) and midpoint check."""
         mid = 0.5 * (ph0 + ph1)
         Pm = _simulate_between(lk, mid, origin, phi)
-        V0, V1, Vm = P0[:, hulls], P1[:, hulls], Pm[:, hulls]
-        rho = geo.max_displacement(V0, V1)
-        aok = (geo.max_displacement(V0, Vm) <= rho + tol) & (
-            geo.max_displacement(V1, Vm) <= rho + tol
-        )
+        S = len(mid)
+        rho, aok = np.empty((S, npart)), np.empty((S, npart), bool)
+        for a in range(0, S, per):
+            w = slice(a, a + per)
+            V0, V1, Vm = P0[w][:, hulls], P1[w][:, hulls], Pm[w][:, hulls]
+            r = rho[w] = geo.max_displacement(V0, V1)
+            aok[w] = (geo.max_displacement(V0, Vm) <= r + tol) & (
+                geo.max_displacement(V1, Vm) <= r + tol
+            )
         return mid, Pm, rho, aok
 
+    conflict_all: list = [None] * Q
+    bound_all = np.full(Q, np.inf)
+    refined = K
+
+    bb = np.empty((n, npart, 4))  # the cores' boxes at every sample
+    for a in range(0, n, per):
+        bb[a:a + per] = geo.bounding_boxes(pos[a:a + per][:, hulls])
+    cyc = np.concatenate([bb[..., :2].min(axis=0), bb[..., 2:].max(axis=0)], axis=-1)
+    cycle_gap = geo.box_gap(cyc[qa], cyc[qb]) - ra - rb  # (Q,): at every sample
+    _check_work(lk, n, int(np.count_nonzero(cycle_gap <= 0)), at_least=True)  # before work
+    if K:
+        mid, Pm, rho, aok = level(ph0, ph1, pos[i0], pos[i1], i0)
+    # Whole cycle: where the midpoint check holds, every point of a part stays within ρ
+    # of its sampled positions, so a pair whose boxes over the cycle, grown by the
+    # largest ρ, stay apart is apart over the continuous motion. The per-step tests below
+    # would prove it step by step (the same bounds), so such pairs are left out. Steps
+    # where a part fails the midpoint check (a rocker turning back) are bisected for that
+    # part, as the pairs would be, and the poses added join its box.
+    grow, steady, plain, ext = np.zeros(npart), np.ones(npart, bool), np.ones(npart, bool), cyc
+    if K:
+        grow = np.where(aok, rho, 0.0).max(axis=0)
+        plain = aok.all(axis=0)
+        grow, steady, ext, extra = _refine_parts(level, ph0, ph1, pos[i0], pos[i1], i0, mid,
+                                                 Pm, aok, grow, hulls, cyc)
+        refined += extra
+    reach = geo.box_gap(ext[qa], ext[qb]) - ra - rb - grow[qa] - grow[qb]
+    apart = steady[qa] & steady[qb] & (reach > 0)
+    live = np.nonzero(~apart)[0]
+    _check_work(lk, n, len(live))
+    # pairs left out are proven apart; their bound over the continuous motion is
+    # `reach`, or none is needed (inf) when no step of theirs was bisected, as before
+    out = np.nonzero(apart & ~(plain[qa] & plain[qb]))[0]
+    bound_all[out] = reach[out]
+    qa_all, qb_all = qa, qb
+    qa, qb, ra, rb = qa[live], qb[live], ra[live], rb[live]
+    Q = len(live)
     conflict: list = [None] * Q
     bound = np.full(Q, np.inf)
-    refined = K
 
     def record(q, kind, sample, angle, clr):
         for qq, ss, aa, cc in zip(q.tolist(), sample.tolist(), angle.tolist(), clr.tolist()):
@@ -438,38 +501,68 @@ def sweep(linkage: Linkage, phi: np.ndarray, positions: np.ndarray,
                 conflict[qq] = (kind, int(ss), float(aa), float(cc))
             bound[qq] = -np.inf
 
-    # broad phase: boxes of the cores at every sample
-    V = pos[:, hulls]
-    bb = geo.bounding_boxes(V)
-    lb = geo.box_gap(bb[:, qa], bb[:, qb]) - ra - rb  # (n, Q) lower bound of clearance
-    E = lb <= 0
+    def done(refined, rho0, aok0):
+        for j, q in enumerate(live.tolist()):
+            conflict_all[q] = conflict[j]
+        bound_all[live] = bound
+        return Sweep(names, C, hulls, sizes, radius, qa_all, qb_all, tuple(conflict_all),
+                     bound_all, joint_pairs, closed, refined, rho0, aok0, cycle_gap, grow)
+
+    # broad phase: boxes of the cores at every sample, in blocks of samples
+    rows = max(1, BLOCK // max(Q, 1))
+    D = np.empty((n, Q))  # lower bounds of the clearance, then exact where needed
+    for a in range(0, n, rows):
+        b = bb[a:a + rows]
+        D[a:a + rows] = geo.box_gap(b[:, qa], b[:, qb]) - ra - rb
+    E = D <= 0
     if K:
-        mid, Pm, rho, aok = level(ph0, ph1, pos[i0], pos[i1], i0)
-        need = rho[:, qa] + rho[:, qb]
-        ok = aok[:, qa] & aok[:, qb]
-        bsafe = ok & (np.maximum(lb[i0], lb[i1]) > need)
-        E[i0] |= ~bsafe
-        E[i1] |= ~bsafe
-    si, qi = np.nonzero(E)
-    D = lb.copy()
-    D[si, qi] = _distance(pos, si, qa[qi], qb[qi], hulls, sizes, radius)
+        unsafe = np.empty((K, Q), bool)
+        for a in range(0, K, rows):
+            w = slice(a, a + rows)
+            need = rho[w][:, qa] + rho[w][:, qb]
+            ok = aok[w][:, qa] & aok[w][:, qb]
+            unsafe[w] = ~(ok & (np.maximum(D[i0[w]], D[i1[w]]) > need))
+        E[i0] |= unsafe
+        E[i1] |= unsafe
+    for a in range(0, n, rows):  # exact clearances where the boxes do not decide
+        si, qi = np.nonzero(E[a:a + rows])
+        si += a
+        D[si, qi] = _distance(pos, si, qa[qi], qb[qi], hulls, sizes, radius)
     over = E & (D <= 0)
+    del E
     hit = np.nonzero(over.any(axis=0))[0]
     if len(hit):
         first = np.argmax(over[:, hit], axis=0)
         record(hit, "overlap", first, phi[first], D[first, hit])
+    del over
     if not K:
         none = np.zeros((0, len(names)))
-        return Sweep(names, C, hulls, sizes, radius, qa, qb, tuple(conflict), bound,
-                     joint_pairs, closed, 0, none, none.astype(bool))
+        return done(0, none, none.astype(bool))
     rho0, aok0 = rho, aok
 
     dead = np.zeros(Q, bool)
     dead[hit] = True
-    k, q = np.nonzero(~bsafe)
-    keep = ~dead[q]
-    k, q = k[keep], q[keep]
-    d0, d1 = D[i0[k], q], D[i1[k], q]
+    # the steps the boxes leave open, with exact clearances at both ends: most are proven
+    # here (the first pass of the loop below), in blocks of steps
+    ks, qs, d0s, d1s = [], [], [], []
+    for a in range(0, K, rows):
+        k, q = np.nonzero(unsafe[a:a + rows])
+        k += a
+        keep = ~dead[q]
+        k, q = k[keep], q[keep]
+        d0, d1 = D[i0[k], q], D[i1[k], q]
+        nd = rho[k, qa[q]] + rho[k, qb[q]]
+        best = np.maximum(d0, d1)
+        safe = aok[k, qa[q]] & aok[k, qb[q]] & (best > nd)
+        np.minimum.at(bound, q[safe], best[safe] - nd[safe])
+        u = ~safe
+        ks.append(k[u])
+        qs.append(q[u])
+        d0s.append(d0[u])
+        d1s.append(d1[u])
+    del unsafe, D
+    k, q = np.concatenate(ks or [np.zeros(0, int)]), np.concatenate(qs or [np.zeros(0, int)])
+    d0, d1 = np.concatenate(d0s or [np.zeros(0)]), np.concatenate(d1s or [np.zeros(0)])
     origin = i0
     P0, P1 = pos[i0], pos[i1]
     for depth in range(MAX_DEPTH + 1):
@@ -507,8 +600,59 @@ def sweep(linkage: Linkage, phi: np.ndarray, positions: np.ndarray,
         k = np.concatenate([inv, inv + U])
         q = np.concatenate([q, q])
         d0, d1 = np.concatenate([d0, dm]), np.concatenate([dm, d1])
-    return Sweep(names, C, hulls, sizes, radius, qa, qb, tuple(conflict), bound,
-                 joint_pairs, closed, refined, rho0, aok0)
+    return done(refined, rho0, aok0)
+
+
+def _refine_parts(level, ph0, ph1, P0, P1, origin, mid, Pm, aok, grow, hulls, cyc):
+    """Bisect, part by part, the steps that fail the midpoint check, up to MAX_DEPTH
+    times. Returns (grow, steady, boxes, poses): per part the largest ρ over the steps
+    and sub-steps that pass, whether every step passes at some depth, and its box over
+    the cycle with the poses added (shape (P, 4)); the number of poses simulated."""
+    steps = np.nonzero(~aok.all(axis=1))[0]
+    steady = np.ones(aok.shape[1], bool)
+    poses = 0
+    if not len(steps):
+        return grow, steady, cyc, poses
+    lo, hi = cyc[:, :2].copy(), cyc[:, 2:].copy()
+    a0, a1, Q0, Q1, org = ph0[steps], ph1[steps], P0[steps], P1[steps], origin[steps]
+    m, Qm, fail = mid[steps], Pm[steps], ~aok[steps]
+    for depth in range(MAX_DEPTH + 1):
+        V = Qm[:, hulls]  # the midpoints join the boxes of the parts that fail there
+        f = fail[:, :, None]
+        lo = np.minimum(lo, np.where(f, V.min(axis=2), np.inf).min(axis=0))
+        hi = np.maximum(hi, np.where(f, V.max(axis=2), -np.inf).max(axis=0))
+        if depth == MAX_DEPTH:
+            break
+        a0, a1 = np.concatenate([a0, m]), np.concatenate([m, a1])
+        Q0, Q1 = np.concatenate([Q0, Qm]), np.concatenate([Qm, Q1])
+        org, parent = np.concatenate([org, org]), np.concatenate([fail, fail])
+        m, Qm, r, ok = level(a0, a1, Q0, Q1, org)
+        poses += len(m)
+        grow = np.maximum(grow, np.where(parent & ok, r, 0.0).max(axis=0))
+        fail = parent & ~ok
+        keep = fail.any(axis=1)
+        if not keep.any():
+            break
+        a0, a1, Q0, Q1, org, m, Qm, fail = (x[keep] for x in (a0, a1, Q0, Q1, org, m, Qm,
+                                                                fail))
+    if fail.any():  # still failing at the finest bisection
+        steady = ~fail.any(axis=0)
+    return grow, steady, np.concatenate([lo, hi], axis=1), poses
+
+
+def _check_work(lk: Linkage, n: int, pairs: int, at_least: bool = False) -> None:
+    """Refuse a sweep of more than MAX_PAIR_SAMPLES pair-samples, before the work."""
+    if n * pairs > MAX_PAIR_SAMPLES:
+        most = max(1, MAX_PAIR_SAMPLES // max(pairs, 1))
+        raise DesignError(
+            f"{lk.source}: {n} samples are too many for the layering of this design: it "
+            f"checks {'at least ' if at_least else ''}{pairs} pairs of parts that come "
+            "near each other at every sample "
+            f"({n * pairs / 1e6:.1f} million pair-samples, at most "
+            f"{MAX_PAIR_SAMPLES / 1e6:g} million are allowed): use at most {most} samples"
+            f"{' (fewer if more pairs come near)' if at_least else ''} ([motion] samples, or "
+            "--samples)"
+        )
 
 
 def _simulate_between(lk: Linkage, angles: np.ndarray, origin: np.ndarray, phi) -> np.ndarray:
@@ -525,6 +669,53 @@ def _simulate_between(lk: Linkage, angles: np.ndarray, origin: np.ndarray, phi) 
             angle=e.angle,
             joint=e.joint,
         ) from None
+
+
+def _least_clearance(pos, phi, sw: Sweep, qs: np.ndarray) -> tuple[Clearance, float]:
+    """The least sampled clearance over pairs `qs` (first sample, then pair, on ties)
+    and a lower bound of it over the continuous motion: exact per step where the step
+    test holds, else the bound found by refining that step (in sw.bound).
+
+    Pairs are measured in the order of their cycle-box bounds, in blocks, and the rest
+    are skipped once their bounds exceed both results found (they cannot lower them): a
+    long linkage has many same-layer pairs that never come near each other."""
+    n, C, K = len(phi), sw.ncomp, len(sw.rho)
+    a_all, b_all = sw.qa[qs], sw.qb[qs]
+    if sw.cycle_gap is None:
+        lo_s = np.full(len(qs), -np.inf)
+        lo_c = lo_s
+    else:
+        lo_s = sw.cycle_gap[qs]
+        lo_c = lo_s - (sw.grow[a_all] + sw.grow[b_all] if K else 0.0)
+    order = np.argsort(lo_c, kind="stable")
+    tail_s = np.minimum.accumulate(lo_s[order][::-1])[::-1]  # least lo_s from j on
+    cbound = float(np.min(sw.bound[qs]))
+    best: tuple | None = None  # (value, sample, position in qs)
+    step = max(1, BLOCK // max(n, 1))
+    i0 = np.arange(K)
+    i1 = (i0 + 1) % n
+    for j in range(0, len(qs), step):
+        if best is not None and lo_c[order[j]] > cbound and tail_s[j] > best[0]:
+            break
+        cols = np.sort(order[j:j + step])
+        a, b = a_all[cols], b_all[cols]
+        s = np.repeat(np.arange(n), len(cols))
+        d = _distance(pos, s, np.tile(a, n), np.tile(b, n), sw.hulls, sw.sizes, sw.radius)
+        m = int(np.argmin(d))
+        cand = (float(d[m]), m // len(cols), int(cols[m % len(cols)]))
+        if best is None or cand < best:
+            best = cand
+        d = d.reshape(n, len(cols))
+        if K:
+            val = np.maximum(d[i0], d[i1]) - sw.rho[:, a] - sw.rho[:, b]
+            ok = sw.step_ok[:, a] & sw.step_ok[:, b] & (val > 0)
+            cbound = min(cbound, float(np.min(np.where(ok, val, np.inf))))
+        cbound = min(cbound, float(d.min()))
+    value, smp, pq = best
+    q = int(qs[pq])
+    clear = Clearance(sw.names[sw.qa[q]], sw.names[sw.qb[q]], int(smp), float(phi[smp]),
+                      value, bool(sw.qa[q] >= C))
+    return clear, cbound
 
 
 # -- the combinatorial problem (built from the sweep; solved in layers_solve) ------------
@@ -606,29 +797,7 @@ def _layering(lk, pos, phi, sw: Sweep, prob: _Problem, sol: _Solution,
     min_clear, cbound = None, None
     qs = np.nonzero(same)[0]
     if len(qs):
-        n = len(phi)
-        s = np.repeat(np.arange(n), len(qs))
-        qq = np.tile(qs, n)
-        d = _distance(pos, s, sw.qa[qq], sw.qb[qq], sw.hulls, sw.sizes, sw.radius)
-        m = int(np.argmin(d))
-        q = int(qq[m])
-        min_clear = Clearance(
-            sw.names[sw.qa[q]], sw.names[sw.qb[q]], int(s[m]), float(phi[s[m]]), float(d[m]),
-            bool(sw.qa[q] >= C),
-        )
-        # continuous bound: exact per step where the step test holds, else the bound
-        # found by refining that step (in sw.bound)
-        d = d.reshape(n, len(qs))
-        cbound = float(np.min(sw.bound[qs])) if len(sw.rho) == 0 else np.inf
-        if len(sw.rho):
-            K = len(sw.rho)
-            i0 = np.arange(K)
-            i1 = (i0 + 1) % n
-            a, b = sw.qa[qs], sw.qb[qs]
-            val = np.maximum(d[i0], d[i1]) - sw.rho[:, a] - sw.rho[:, b]
-            ok = sw.step_ok[:, a] & sw.step_ok[:, b] & (val > 0)
-            cbound = float(min(np.min(np.where(ok, val, np.inf)), np.min(sw.bound[qs])))
-        cbound = min(cbound, float(d.min()))
+        min_clear, cbound = _least_clearance(pos, phi, sw, qs)
     edges_c = tuple(prob.edge_why)
     blocks_c = tuple(sorted(prob.block_why, key=lambda w: (w.a, prob.comps.index(w.b))))
     return Layering(

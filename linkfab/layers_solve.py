@@ -665,9 +665,25 @@ def _order_milp(
     from scipy.optimize import Bounds, LinearConstraint, milp
     from scipy.sparse import coo_array
 
-    C = len(prob.comps)
-    if C == 1:
-        return True, np.zeros(1, int)
+    n_all = len(prob.comps)
+    blocks = range(len(prob.blocks)) if blocks is None else blocks
+    pairs = range(len(prob.pairs)) if pairs is None else pairs
+    # Only the components a block or a pin pair names are ordered: the others have no
+    # rule of the order and go on top, in file order (a long linkage has many of them,
+    # and the transitivity rows grow with the cube of the components ordered).
+    used: set[int] = set()
+    for bi in blocks:
+        p, d = prob.blocks[bi]
+        used |= {int(d), *prob.members[p].tolist()}
+    for k in pairs:
+        p, q = prob.pairs[k].tolist()
+        used |= {*prob.members[p].tolist(), *prob.members[q].tolist()}
+    keep = sorted(used)
+    rest = [c for c in range(n_all) if c not in used]
+    local = {c: i for i, c in enumerate(keep)}
+    C = len(keep)
+    if C <= 1:
+        return True, np.array(np.argsort(keep + rest), int)
     col = {}
     for a, b in combinations(range(C), 2):
         col[a, b] = len(col)
@@ -696,12 +712,13 @@ def _order_milp(
             rhi.append(k0 - k1)
             r += 1
 
-    for bi in range(len(prob.blocks)) if blocks is None else blocks:
+    for bi in blocks:
         p, d = prob.blocks[bi]
-        same_side([(int(d), c) for c in prob.members[p].tolist()])
-    for k in range(len(prob.pairs)) if pairs is None else pairs:
+        same_side([(local[int(d)], local[c]) for c in prob.members[p].tolist()])
+    for k in pairs:
         p, q = prob.pairs[k].tolist()
-        A_, B_ = prob.members[p].tolist(), prob.members[q].tolist()
+        A_ = [local[c] for c in prob.members[p].tolist()]
+        B_ = [local[c] for c in prob.members[q].tolist()]
         if set(A_) & set(B_):  # one component holds both pins: never apart
             return False, None
         same_side([(a, b) for a in A_ for b in B_])
@@ -719,13 +736,16 @@ def _order_milp(
     if res.x is None:
         return res.status != 2, None  # 2: proven infeasible; else out of time
     x = np.round(res.x)
-    above = np.zeros(C, int)  # number of components above each one
+    above = np.zeros(C, int)  # number of ordered components above each one
     for (a, b), j in col.items():
         if x[j] > 0.5:
             above[a] += 1
         else:
             above[b] += 1
-    return True, (C - 1) - above
+    layer = np.empty(n_all, int)
+    layer[keep] = (C - 1) - above
+    layer[rest] = C + np.arange(len(rest))
+    return True, layer
 
 
 def _deletion_filter(items: list, feasible) -> list:

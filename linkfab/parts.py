@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from .design import Fabrication, Linkage
+from .design import MIN_WEB, SHAFT_FLAT, Fabrication, Linkage
 from .errors import DesignError, stage
 from .geometry import convex_hull, point_segment_distance
 from .hardware import bolt_length, fastener
@@ -35,8 +35,9 @@ KINDS = ("bar", "plate", "crank", "frame", "pin", "shaft", "spacer", "hardware")
 FLAT_KINDS = ("bar", "plate", "crank", "frame", "spacer")
 MATERIALS = {"laser": "plywood", "fdm": "PLA"}
 PIN_MATERIAL = "steel"
-MIN_WEB = 0.5  # mm of material required between two holes of one part
-SHAFT_FLAT = 0.75  # D-shaft hole: the flat sits at SHAFT_FLAT·radius from the centre
+# MIN_WEB: mm of material required between two holes of one part and around every hole;
+# SHAFT_FLAT: the flat of a D-shaft hole sits at SHAFT_FLAT·radius from the centre (both
+# defined with the design limits, which refuse files that break them)
 
 
 # -- 2D geometry: holes and exact rounded-hull profiles -----------------------------------
@@ -87,10 +88,18 @@ class Hole:
             c + self.radius * np.array([math.cos(a1), math.sin(a1)]),
         )
 
-    def offset(self, d: float) -> Hole:
-        """The hole with its boundary moved by d into the material (d > 0 shrinks it)."""
+    def offset(self, d: float, where: str = "") -> Hole:
+        """The hole with its boundary moved by d into the material (d > 0 shrinks it).
+        `where` ("<file>: part 'x'") starts the message of the error a closing hole
+        raises."""
         if self.radius - d <= 0 or (self.flat is not None and self.flat - d <= 0):
-            raise DesignError(f"a kerf of {2 * d} mm closes the hole at {self._where()}")
+            what = "D-shaped motor-shaft hole" if self.flat is not None else "hole"
+            size = (f"its flat is {self.flat:g} mm from the centre" if self.flat is not None
+                    else f"its diameter is {self.diameter:g} mm")
+            raise DesignError(f"{where + ': ' if where else ''}a kerf of {2 * d:g} mm closes "
+                              f"the {what} at {self._where()} ({size}; the kerf must be less "
+                              f"than {2 * (self.flat if self.flat is not None else self.radius):g}"
+                              " mm)")
         flat = None if self.flat is None else self.flat - d
         return replace(self, diameter=self.diameter - 2 * d, flat=flat)
 
@@ -138,17 +147,21 @@ class Profile:
             K = 2: a stadium).
         radius: growth radius (bar_width / 2 for parts), mm.
         holes: the through holes.
+        where: what the profile is, for error messages ("<design file>: part 'crank'").
     """
 
     points: np.ndarray
     radius: float
     holes: tuple[Hole, ...] = ()
+    where: str = ""
 
     @staticmethod
-    def around(points: np.ndarray, radius: float, holes: Sequence[Hole] = ()) -> Profile:
+    def around(points: np.ndarray, radius: float, holes: Sequence[Hole] = (),
+               where: str = "") -> Profile:
         """The rounded hull of any points, shape (P, 2)."""
         return Profile(
-            convex_hull(np.asarray(points, dtype=float).reshape(-1, 2)), radius, tuple(holes)
+            convex_hull(np.asarray(points, dtype=float).reshape(-1, 2)), radius, tuple(holes),
+            where,
         )
 
     # -- queries ------------------------------------------------------------------------
@@ -204,14 +217,16 @@ class Profile:
     # -- transforms ---------------------------------------------------------------------
     def offset(self, d: float) -> Profile:
         """The cut for a laser of kerf 2d: the outline grown by d, the holes shrunk by d."""
-        return Profile(self.points, self.radius + d, tuple(h.offset(d) for h in self.holes))
+        return Profile(self.points, self.radius + d,
+                       tuple(h.offset(d, self.where) for h in self.holes), self.where)
 
     def transformed(self, angle: float, shift: Sequence[float]) -> Profile:
         """Rotated by `angle` (radians) about the origin, then moved by `shift` (x, y)."""
         c, s = math.cos(angle), math.sin(angle)
         R = np.array([[c, -s], [s, c]])
         pts = np.asarray(self.points, float) @ R.T + np.asarray(shift, float)
-        return Profile(pts, self.radius, tuple(h.transformed(angle, shift) for h in self.holes))
+        return Profile(pts, self.radius, tuple(h.transformed(angle, shift) for h in self.holes),
+                       self.where)
 
     # -- build123d ----------------------------------------------------------------------
     def face(self) -> Any:
@@ -223,8 +238,13 @@ class Profile:
             return outer
         cut = outer - [_hole_face(h) for h in self.holes]
         faces = cut.faces()
-        if len(faces) != 1:
-            raise DesignError("holes split a part into pieces")  # pragma: no cover
+        if len(faces) != 1:  # (design.py refuses rims and webs that could do it)
+            rim = self.radius - max(h.radius for h in self.holes)
+            raise DesignError(
+                f"{self.where + ': ' if self.where else ''}the holes split the part into "
+                f"{len(faces)} pieces (the rim around its holes is {rim:.3g} mm; holes must "
+                f"keep {MIN_WEB:g} mm of material from each other and from the outline)"
+            )
         return faces[0]
 
 
@@ -497,7 +517,8 @@ def make_parts(linkage: Linkage, layering: Any, *, material: str | None = None) 
             if L in used:
                 continue
             ring = Profile(
-                np.array([[x, y]]), fab.bar_width / 2, (Hole((x, y), fab.hole_diameter, "pin", j),)
+                np.array([[x, y]]), fab.bar_width / 2, (Hole((x, y), fab.hole_diameter, "pin", j),),
+                f"{linkage.source}: spacer at joint '{j}' on layer {L}",
             )
             spacers.append(
                 _flat_part(names.take(f"spacer-{j}-{L}"), "spacer", None, j, ring, L, fab, material)
@@ -552,7 +573,8 @@ def _component_profile(linkage: Linkage, name: str, pin_joints: set, motor) -> P
         mounts = _mount_points(pts, fab)
         outline_pts = np.vstack([pts, mounts])
         holes += [Hole((float(m[0]), float(m[1])), fab.hole_diameter, "mount") for m in mounts]
-    prof = Profile.around(outline_pts, fab.bar_width / 2, holes)
+    prof = Profile.around(outline_pts, fab.bar_width / 2, holes,
+                          f"{linkage.source}: component '{name}'")
     _check_holes(linkage, name, prof)
     return prof
 

@@ -139,8 +139,11 @@ def _build(lk: Linkage) -> Plan:
         step = _next_step(x, comps, members, comp_of, known, len(names))
         if step is None:
             missing = [names[k] for k in range(len(names)) if k not in known]
+            why = _coincident_sources(x, members, comp_of, known, names)
             raise DesignError(
-                f"{src}: the rules cannot reach joint(s) "
+                f"{src}: "
+                + (why + ", so " if why else "")
+                + "the rules cannot reach joint(s) "
                 + ", ".join(f"'{m}'" for m in missing)
                 + " (each needs two placed joints it shares components with,"
                 " or a motor/fixed component)"
@@ -206,6 +209,25 @@ def _next_step(x, comps, members, comp_of, known, nj) -> Step | None:
                             best = (score, Step(k, "triangle", (i, j), _orientation(x, i, j, k),
                                                 via=names))
     return None if best is None else best[1]
+
+
+def _coincident_sources(x, members, comp_of, known, names) -> str:
+    """Why an unplaced joint has two placed neighbours and still no triangle: the two sit
+    at one point in x̄ (a crank pin put on a rocker's pivot), so no triangle is defined.
+    "" when no such pair exists."""
+    for k in range(len(names)):
+        if k in known:
+            continue
+        for a, c1 in enumerate(comp_of[k]):
+            for c2 in comp_of[k][a + 1 :]:
+                for i in (j for j in members[c1] if j in known):
+                    for j in (j for j in members[c2] if j in known):
+                        if i != j and np.linalg.norm(x[j] - x[i]) < 1e-12:
+                            p = ", ".join(f"{float(v):g}" for v in x[i])
+                            return (f"joints '{names[i]}' and '{names[j]}' coincide at ({p}) "
+                                    f"(joint '{names[k]}' is placed from both, and two joints "
+                                    "at one point define no triangle)")
+    return ""
 
 
 def _farthest_pair(x: np.ndarray, ks: list[int]) -> tuple[int, int]:

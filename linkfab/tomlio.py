@@ -13,14 +13,24 @@ from typing import Any
 from .errors import DesignError
 
 
+def printable(text: str) -> str:
+    """`text` with every character that is not printable (a newline, a control character,
+    a line separator) escaped as in Python ('\\n', '\\x1e'): names and keys from a file are
+    echoed in one-line error messages."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii")
+                   for c in text)
+
+
 class ErrorAt:
-    """A callable that raises `error` ("<source>: <message>")."""
+    """A callable that raises `error` ("<source>: <message>", kept on one line)."""
 
     def __init__(self, source: str, error: type[DesignError] = DesignError):
         self.source, self.error = source, error
 
     def __call__(self, msg: str) -> None:
-        raise self.error(f"{self.source}: {msg}")
+        raise self.error(printable(f"{self.source}: {msg}"))
 
 
 MAX_FILE_BYTES = 16 * 1024 * 1024
@@ -32,21 +42,22 @@ def read_source(path: str | Path, kind: str, error: type[DesignError]) -> tuple[
     once (the hash is of what was read, whatever happens to the file later). UTF-8, with
     or without a byte-order mark; at most MAX_FILE_BYTES (so /dev/zero is refused)."""
     path = Path(path)
+    name = printable(str(path))
     try:
         with open(path, "rb") as f:
             data = f.read(MAX_FILE_BYTES + 1)
     except FileNotFoundError:
-        raise error(f"{path}: no such {kind} file") from None
+        raise error(f"{name}: no such {kind} file") from None
     except IsADirectoryError:
-        raise error(f"{path}: is a folder, not a {kind} file") from None
+        raise error(f"{name}: is a folder, not a {kind} file") from None
     except OSError as e:
-        raise error(f"{path}: cannot read {kind} file ({e.strerror or e})") from None
+        raise error(f"{name}: cannot read {kind} file ({e.strerror or e})") from None
     if len(data) > MAX_FILE_BYTES:
-        raise error(f"{path}: larger than {MAX_FILE_BYTES // 2**20} MB: not a {kind} file")
+        raise error(f"{name}: larger than {MAX_FILE_BYTES // 2**20} MB: not a {kind} file")
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as e:
-        raise error(f"{path}: cannot read {kind} file: not UTF-8 text ({e.reason} at byte "
+        raise error(f"{name}: cannot read {kind} file: not UTF-8 text ({e.reason} at byte "
                     f"{e.start})") from None
     return text, hashlib.sha256(data).hexdigest()
 
@@ -61,9 +72,10 @@ def parse(text: str, source: str, error: type[DesignError]) -> dict:
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise error(f"{source}: malformed TOML: {e}") from None
+        raise error(printable(f"{source}: malformed TOML: {e}")) from None
     except RecursionError:
-        raise error(f"{source}: malformed TOML: arrays or tables nested too deeply") from None
+        raise error(printable(f"{source}: malformed TOML: arrays or tables nested too "
+                              "deeply")) from None
 
 
 def no_unknown(err: ErrorAt, table: Mapping[str, Any], allowed: set[str], where: str) -> None:

@@ -33,13 +33,16 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-# Hypothesis keeps caches (its unicode tables) out of the checkout.
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, event, given, seed, settings
+from hypothesis import strategies as st
+
+import linkfab
+
+# Hypothesis keeps its caches (unicode tables) out of the checkout (read when first used).
 os.environ.setdefault("HYPOTHESIS_STORAGE_DIRECTORY",
                       str(Path(tempfile.gettempdir()) / f"linkfab-hypothesis-{os.getuid()}"))
-
-from hypothesis import HealthCheck, event, given, seed, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
-
 ROOT = Path(__file__).resolve().parents[1]
 DESIGNS = {p.stem: tomllib.loads(p.read_text(encoding="utf-8"))
            for p in sorted((ROOT / "designs").glob("*.toml"))}
@@ -51,6 +54,13 @@ MEMORY = 2 << 30  # bytes of address space per command
 # The three-leg strandbeest's layering alone takes about 10 s: in CI's short run it is
 # simulated only, in a long run it is layered and built too.
 HEAVY = () if LONG else ("strandbeest-3leg",)
+
+class _Nest:
+    """An empty array nested `depth` deep (written without recursion)."""
+
+    def __init__(self, depth: int):
+        self.depth = depth
+
 
 # -- a tiny TOML writer (inline tables; tomllib reads back the same structure) ----------
 
@@ -84,6 +94,8 @@ def _value(v: Any) -> str:
         return _string(v)
     if isinstance(v, list):
         return "[" + ", ".join(_value(x) for x in v) + "]"
+    if isinstance(v, _Nest):
+        return "[" * v.depth + "]" * v.depth
     if isinstance(v, dict):
         return "{" + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items()) + "}"
     raise TypeError(type(v))
@@ -110,7 +122,7 @@ EXTREMES = [0, -1, 1, 2, 0.0, -0.0, 0.5, 1e-9, 1e-300, -1e-300, 5e-324, 1e5, 100
 names = st.one_of(
     st.sampled_from(["", " ", "A" * 64, "A" * 65, "é", "Ω-1", "a b", "a.b", "../x", "con",
                      "-", "_", "0", "O", "ground", "crank", "x" * 300, "\t", "日本語",
-                     "a/b", "A\x00", "🦿"]),
+                     "a/b", "A\x00", "🦿", "a\nb", "\x1eT", "x\u2028y", "\x85", "\r"]),
     st.text(max_size=12),
     st.text(alphabet="ABCxyz09_-", min_size=1, max_size=8),
 )
@@ -118,7 +130,7 @@ wrong_types = st.one_of(
     st.text(max_size=10), st.booleans(), st.just([]), st.just({}),
     st.lists(st.integers(-3, 3), max_size=4),
     st.dictionaries(st.text("abc", min_size=1, max_size=3), st.integers(), max_size=2),
-    st.integers(1, 1200).map(lambda d: _nest(d)),
+    st.integers(1, 1200).map(_Nest),
     st.sampled_from(EXTREMES),
 )
 numbers = st.one_of(
@@ -127,12 +139,6 @@ numbers = st.one_of(
     st.integers(-(10**6), 10**6),
 )
 
-
-def _nest(depth: int) -> list:
-    v: list = []
-    for _ in range(depth - 1):
-        v = [v]
-    return v
 
 
 def _paths(node: Any, prefix: tuple = ()) -> list[tuple]:
@@ -333,11 +339,35 @@ def op_fabrication(draw, doc):
             st.floats(lo, hi), numbers))
 
 
+def op_fab_relative(draw, doc):
+    """Fabrication numbers at the edge of each other: a bar barely wider than its holes,
+    a kerf as wide as a hole, a pin as thick as the bars, a huge bar on short links."""
+    f = doc.setdefault("fabrication", {})
+    if not isinstance(f, dict):
+        return
+    pin, clr = draw(st.sampled_from([0.5, 3.0, 6.0, 20.0])), draw(st.sampled_from([-0.4, 0.0, 0.2]))
+    hole = pin + clr
+    eps = draw(st.sampled_from([0.0, 1e-12, 1e-9, 1e-6, 1e-3, 0.1, 1.0]))
+    f.update(pin_diameter=pin, clearance=clr)
+    what = draw(st.sampled_from(["rim", "kerf", "wide", "layer_gap"]))
+    if what == "rim":
+        f["bar_width"] = hole + eps
+    elif what == "kerf":
+        f.update(process="laser", bar_width=hole + 4.0,
+                 kerf=min(5.0, draw(st.sampled_from([hole, 0.75 * hole, hole / 2])) + eps))
+    elif what == "wide":
+        f["bar_width"] = draw(st.sampled_from([100.0, 500.0, 1000.0]))
+    else:
+        f.update(bar_width=hole + 4.0, layer_gap=draw(st.sampled_from([0.0, 100.0, eps])),
+                 thickness=draw(st.sampled_from([0.1, 100.0, 3.0])))
+
+
 def op_layer(draw, doc):
     comps = _tables(doc.get("components"))
     if comps:
         c = draw(st.sampled_from(comps))
-        c["layer"] = draw(st.sampled_from([0, 1, 2, 7, 50, 199, 10**6, 2**63, -1, 1.0, "1"]))
+        c["layer"] = draw(st.sampled_from([0, 1, 2, 7, 50, 199, 499, 500, 10**6, 2**63, 2**64,
+                                           -1, 1.0, "1"]))
 
 
 def op_fixed(draw, doc):
@@ -376,16 +406,20 @@ def op_mild(draw, doc):
         draw(st.sampled_from(motors))["phase"] = draw(
             st.sampled_from([-1e15, 1e20, 359.999999, -90.0]) | st.floats(-1e6, 1e6))
     elif what == "speed" and motors:
-        draw(st.sampled_from(motors))["speed"] = draw(st.integers(-5, 5).filter(bool))
+        draw(st.sampled_from(motors))["speed"] = draw(st.sampled_from([1, 2, 3, 5, -1, -2, -4]))
     elif joints:
         k = draw(st.sampled_from(sorted(joints)))
         if isinstance(joints[k], list) and len(joints[k]) == 2:
             joints[k] = [joints[k][0] + draw(st.floats(-30, 30)), joints[k][1]]
 
 
-OPS = [op_mild] * 6 + [op_move_joint, op_scale] * 2 + [op_value, op_drop, op_unknown_key, op_rename_joint, op_rename_component,
-       op_duplicate_joint, op_move_joint, op_scale, op_motion, op_motor, op_fabrication,
-       op_layer, op_fixed, op_new_component]
+OPS = [op_mild] * 6 + [op_move_joint, op_scale] * 2 + [
+    op_value, op_drop, op_unknown_key, op_rename_joint, op_rename_component,
+    op_duplicate_joint, op_motion, op_motor, op_fabrication, op_fab_relative, op_fab_relative,
+    op_layer, op_fixed, op_new_component]
+# the layering and the parts read layers, fabrication numbers and the shape of the parts
+VERIFY_OPS = OPS + [op_layer, op_layer, op_fab_relative, op_fab_relative, op_duplicate_joint,
+                    op_new_component, op_motion]
 COMMANDS = ["simulate"] * 6 + ["layers"] * 2 + ["build"] * 2  # build: 20 % of examples
 
 
@@ -410,9 +444,9 @@ def examples(draw):
     if command != "simulate":
         _reduce_samples(draw, doc)
     for _ in range(draw(st.integers(1, 3))):
-        draw(st.sampled_from(OPS))(draw, doc)
+        draw(st.sampled_from(OPS if command == "simulate" else VERIFY_OPS))(draw, doc)
     text = toml_text(doc)
-    if draw(st.integers(0, 9)) == 0:  # text-level damage: cut, or a line repeated
+    if draw(st.integers(0, 9)) == 9:  # text-level damage (1 in 10): a line cut or repeated
         lines = text.splitlines(keepends=True)
         i = draw(st.integers(0, len(lines) - 1))
         text = "".join(lines[:i] + lines[i:i + 1] * draw(st.integers(0, 2)) + lines[i + 1:])
@@ -430,7 +464,8 @@ def _listing(folder: Path) -> set[str]:
     return {str(p.relative_to(folder)) for p in folder.rglob("*")}
 
 
-def run_example(name: str, command: str, text: str) -> None:
+def run_example(name: str, command: str, text: str) -> tuple[int, str]:
+    """Run `command` on design `text`, assert the properties; (exit code, stderr)."""
     base = Path(tempfile.mkdtemp(prefix="linkfab-fuzz-"))
     try:
         work, tmp = base / "work", base / "tmp"
@@ -446,7 +481,7 @@ def run_example(name: str, command: str, text: str) -> None:
         env = {**os.environ, "TMPDIR": str(tmp)}
         try:
             r = subprocess.run(args, cwd=work, env=env, capture_output=True, text=True,
-                               timeout=TIMEOUT, preexec_fn=_limits)
+                               timeout=TIMEOUT, preexec_fn=_limits, check=False)
         except subprocess.TimeoutExpired:
             raise AssertionError(f"{command} did not end within {TIMEOUT:g} s on:\n{text}")
         event(f"{command}: exit {r.returncode}")
@@ -456,8 +491,8 @@ def run_example(name: str, command: str, text: str) -> None:
         lines = r.stderr.splitlines()
         if r.returncode:
             assert len(lines) == 1 and lines[0].startswith("linkfab: "), what
-            if r.returncode == 2:
-                assert str(design) in lines[0], what
+            if r.returncode == 2 and not any(o in lines[0] for o in ("--sheet", "--bed")):
+                assert str(design) in lines[0], what  # a refusal names the file
         else:
             assert not lines, what
         after = _listing(base)
@@ -468,6 +503,7 @@ def run_example(name: str, command: str, text: str) -> None:
         shutil.rmtree(base, ignore_errors=True)
     peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
     assert peak < MEMORY, f"a command used {peak / 2**30:.2f} GB"
+    return r.returncode, r.stderr
 
 
 _settings = settings(
@@ -484,3 +520,112 @@ def test_mutated_designs_never_crash(example):
 
 if SEED is not None:
     test_mutated_designs_never_crash = seed(int(SEED))(test_mutated_designs_never_crash)
+
+
+# -- what the fuzzing found, kept as examples -------------------------------------------------
+
+JANSEN = (ROOT / "designs" / "jansen-leg.toml").read_text(encoding="utf-8")
+
+
+def _cli(capsys, *args) -> tuple[int, str]:
+    from linkfab.cli import main
+
+    rc = main([str(a) for a in args])
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and len(err.splitlines()) <= 1, err
+    return rc, err
+
+
+def _design(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "d.toml"
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+@pytest.mark.parametrize("name", ["a\\nb", "\\u001eT", "x\\u2028y"])
+def test_a_name_with_a_line_break_is_refused_on_one_line(tmp_path, capsys, name):
+    d = _design(tmp_path, JANSEN.replace("G = [", f'"{name}" = [').replace('"G"]', f'"{name}"]'))
+    rc, err = _cli(capsys, "simulate", d)
+    assert rc == 2 and err.startswith(f"linkfab: error: {d}: joint '") and "names may" in err
+
+
+@pytest.mark.parametrize("layer", ["500", str(10**6), str(2**64)])
+def test_a_pinned_layer_above_the_highest_is_refused(tmp_path, capsys, layer):
+    d = _design(tmp_path, JANSEN.replace('joints = ["A", "C"]', f'joints = ["A", "C"]\nlayer = {layer}'))
+    rc, err = _cli(capsys, "layers", d)
+    assert rc == 2 and "component 'j': layer = " in err and "highest layer 499" in err
+
+
+def test_a_crank_pin_on_the_rocker_pivot_is_named_as_the_coincidence(tmp_path, capsys):
+    d = _design(tmp_path, JANSEN.replace("A = [15.000000, 0.000000]", "A = [-38.0, -7.8]"))
+    rc, err = _cli(capsys, "simulate", d)
+    assert rc == 2 and f"{d}: joints 'A' and 'B' coincide at (-38, -7.8)" in err
+    assert "cannot reach joint(s) 'C'" in err
+
+
+def test_a_rim_too_thin_to_cut_is_refused(tmp_path, capsys):
+    # OCCT split such parts ("holes split a part into pieces", without the file)
+    d = _design(tmp_path, JANSEN + "\n[fabrication]\nbar_width = 3.2000001\n")
+    rc, err = _cli(capsys, "build", d, "-o", tmp_path / "out", "--no-check")
+    assert rc == 2 and f"{d}: [fabrication] bar_width 3.2 leaves" in err and "0.5 mm" in err
+
+
+def test_holes_that_split_a_part_name_the_part():
+    from linkfab import parts as P
+
+    hole = P.Hole((15.0, 0.0), 10.0, "pin", "M")
+    prof = P.Profile.around(np.array([[0.0, 0.0], [30.0, 0.0]]), 4.0, [hole], "x.toml: part 'p'")
+    with pytest.raises(linkfab.DesignError, match=r"^x.toml: part 'p': the holes split"):
+        prof.face()
+
+
+def test_a_kerf_that_closes_a_hole_names_the_file_and_the_part(tmp_path, capsys):
+    d = _design(tmp_path, JANSEN.replace("samples = 360", "samples = 12"))
+    rc, err = _cli(capsys, "build", d, "-o", tmp_path / "out", "--no-check", "--kerf", "3.3")
+    assert rc == 2 and f"{d}: component 'ground': a kerf of 3.3 mm closes the hole" in err
+    bad = _design(tmp_path, JANSEN + "\n[fabrication]\nkerf = 2.5\n")  # the shaft's flat
+    rc, err = _cli(capsys, "simulate", bad)
+    assert rc == 2 and "[fabrication] kerf = 2.5 closes the flat of the D-shaped" in err
+
+
+def test_more_verification_work_than_the_limits_is_refused_up_front(tmp_path, capsys):
+    text = (ROOT / "designs" / "strandbeest-3leg.toml").read_text(encoding="utf-8")
+    d = _design(tmp_path, text.replace("samples = 360", "samples = 100000"))
+    assert _cli(capsys, "simulate", d)[0] == 0  # the simulation alone allows 100 000
+    rc, err = _cli(capsys, "layers", d)
+    assert rc == 2 and "100000 samples are too many for the layering" in err
+    assert "at most 10 million are allowed" in err and "[motion] samples" in err
+    rc, err = _cli(capsys, "check", d)
+    assert rc == 2 and "100000 poses are too many for the interference check" in err
+    assert "--poses" in err
+
+
+def _chain(links: int, samples: int) -> str:
+    """A chain of four-bars on one frame: a crank-rocker, then parallelograms, each
+    driven by the rocker before it (2·links + 2 joints, as many components)."""
+    d, r, L, R = 95.0, 10.0, 100.0, 30.0
+    P = [(i * d, 0.0) for i in range(links + 1)]
+    D = d - r
+    a = (L * L - R * R + D * D) / (2 * D)
+    A1 = (r + a, math.sqrt(L * L - a * a))
+    A = [(r, 0.0)] + [(p[0] + A1[0] - d, A1[1]) for p in P[1:]]
+    out = ["format = 1", 'name = "chain"', "[joints]"]
+    out += [f"P{i} = [{x!r}, {y!r}]" for i, (x, y) in enumerate(P)]
+    out += [f"A{i} = [{x!r}, {y!r}]" for i, (x, y) in enumerate(A)]
+    out += ["[components.frame]", "joints = [" + ", ".join(f'"P{i}"' for i in range(links + 1))
+            + "]", "fixed = true"]
+    for i in range(links + 1):
+        out += [f"[components.r{i}]", f'joints = ["P{i}", "A{i}"]']
+    for i in range(links):
+        out += [f"[components.c{i}]", f'joints = ["A{i}", "A{i + 1}"]']
+    out += ["[[motors]]", 'joint = "P0"', 'drives = "r0"', "[motion]", f"samples = {samples}"]
+    return "\n".join(out) + "\n"
+
+
+def test_a_chain_of_200_joints_is_layered():
+    # every pair of its 200 parts and 200 pins was swept at every sample (100 s, 6 GB at
+    # 360 samples); now only the pairs that come near each other are
+    lk = linkfab.loads(_chain(99, 36))
+    assert len(lk.joint_names) == 200 == len(lk.components)
+    lay = linkfab.assign_layers(lk)
+    assert lay.count == 4 and lay.min_clearance.value > 0
