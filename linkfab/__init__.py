@@ -8,8 +8,12 @@ Heavy CAD libraries load only when parts, exports or interference are used.
 __version__ = "0.1.0"  # first: submodules (report.json) read it while the package loads
 
 
-from linkfab.cycle import check_cycle
-from linkfab.design import Component, Fabrication, Linkage, MotionSettings, Motor, load, loads
+from linkfab.checks.interference import (
+    Collision,
+    InterferenceReport,
+    PairResult,
+    check_interference,
+)
 from linkfab.editing.editor import EditProblem, EditResult, edit
 from linkfab.editing.spec import EditSpec, read_spec
 from linkfab.errors import (
@@ -24,13 +28,14 @@ from linkfab.errors import (
     MarginError,
     OutputError,
 )
-from linkfab.interference import Collision, InterferenceReport, PairResult, check_interference
-from linkfab.layers import Clearance, Conflict, Layering, assign_layers
-from linkfab.motion import Motion, simulate
+from linkfab.kinematics.cycle import check_cycle
+from linkfab.kinematics.motion import Motion, simulate
+from linkfab.layering.assign import Clearance, Conflict, Layering, assign_layers
+from linkfab.model.design import Component, Fabrication, Linkage, MotionSettings, Motor, load, loads
+from linkfab.model.plan import Plan, Step, plan
 from linkfab.pipeline.batch import BatchItem, build_many
 from linkfab.pipeline.build import BuildResult, build
 from linkfab.pipeline.stages import BuildOptions, Verified, verify
-from linkfab.plan import Plan, Step, plan
 
 __all__ = [
     "BatchItem",

@@ -22,7 +22,6 @@ from test_parts import concave_cylinders
 import linkfab.pipeline.batch as B
 import linkfab.pipeline.progress as P
 from linkfab.cli.main import main
-from linkfab.motion import simulate
 from linkfab.errors import (
     InterferenceError,
     InternalError,
@@ -30,6 +29,7 @@ from linkfab.errors import (
     LinkfabError,
     LockupError,
 )
+from linkfab.kinematics.motion import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 FIX = Path(__file__).parent / "fixtures"

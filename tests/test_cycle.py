@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import linkfab
-from linkfab.cycle import DEFAULT_MIN_MARGIN, check_cycle
 from linkfab.errors import LockupError, MarginError
+from linkfab.kinematics.cycle import DEFAULT_MIN_MARGIN, check_cycle
 
 ROOT = Path(__file__).resolve().parents[1]
 DESIGNS = sorted((ROOT / "designs").glob("*.toml"))

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 import linkfab
-from linkfab import parts as P
 from linkfab.errors import LinkfabError
 from linkfab.fabrication import export as X
+from linkfab.fabrication import parts as P
 
 FIX = Path(__file__).parent / "fixtures"
 

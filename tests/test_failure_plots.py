@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 import linkfab
-from linkfab import geometry as geo
-from linkfab import layers
 from linkfab.cli.main import main
 from linkfab.errors import LayeringError
+from linkfab.layering import assign as layers
+from linkfab.model import geometry as geo
 
 ROOT = Path(__file__).resolve().parents[1]
 FIX = ROOT / "tests" / "fixtures"

@@ -571,7 +571,7 @@ def test_a_rim_too_thin_to_cut_is_refused(tmp_path, capsys):
 
 
 def test_holes_that_split_a_part_name_the_part():
-    from linkfab import parts as P
+    from linkfab.fabrication import parts as P
 
     hole = P.Hole((15.0, 0.0), 10.0, "pin", "M")
     prof = P.Profile.around(np.array([[0.0, 0.0], [30.0, 0.0]]), 4.0, [hole], "x.toml: part 'p'")

@@ -9,7 +9,7 @@ import pytest
 from scipy.spatial import Delaunay
 
 import linkfab
-from linkfab import geometry as geo
+from linkfab.model import geometry as geo
 
 ROOT = Path(__file__).resolve().parents[1]
 JANSEN = (ROOT / "designs" / "jansen-leg.toml").read_text()  # the bundled leg

@@ -5,8 +5,8 @@ import dataclasses
 
 import pytest
 
-from linkfab import hardware
-from linkfab.design import Fabrication
+from linkfab.fabrication import hardware
+from linkfab.model.design import Fabrication
 
 
 def fab(**kw):
@@ -45,7 +45,7 @@ def test_bolt_length_and_cut():
 
 
 def test_bom_says_when_to_cut():
-    from linkfab.parts import _bolt_text
+    from linkfab.fabrication.parts import _bolt_text
 
     desc, items = _bolt_text(fab(), 45.0)
     assert "M3x55 bolt, cut to 51 mm" in desc

@@ -21,7 +21,7 @@ import trimesh
 
 import linkfab
 from linkfab.errors import EXIT_INTERNAL, InterferenceError, InternalError, exit_code, stage
-from linkfab.meshes import mesh_part
+from linkfab.fabrication.meshes import mesh_part
 
 ROOT = Path(__file__).resolve().parents[1]
 FOURBAR = ROOT / "tests" / "fixtures" / "build-fourbar.toml"

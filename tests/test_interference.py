@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 
 import linkfab
-from linkfab import interference as itf
+from linkfab.checks import interference as itf
 from linkfab.cli.main import main
-from linkfab.design import load
 from linkfab.errors import InterferenceError, LinkfabError
-from linkfab.motion import simulate
+from linkfab.kinematics.motion import simulate
+from linkfab.model.design import load
 
 ROOT = Path(__file__).resolve().parents[1]
 DESIGNS = sorted((ROOT / "designs").glob("*.toml"))
@@ -247,14 +247,14 @@ def test_crossing_bars_on_one_layer(crossing_report):
 
 
 def _parts_of(lk):
-    from linkfab.parts import make_parts
+    from linkfab.fabrication.parts import make_parts
 
     return make_parts(lk, itf._as_pinned(lk))
 
 
 def test_crossing_matches_brute_force():
     lk = load(CROSSING)
-    from linkfab.parts import make_parts
+    from linkfab.fabrication.parts import make_parts
 
     lay = itf._as_pinned(lk)
     build = SimpleNamespace(linkage=lk, motion=simulate(lk), layering=lay,

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 import linkfab
-from linkfab import parts as P
 from linkfab.fabrication import export as X
+from linkfab.fabrication import parts as P
 
 ROOT = Path(__file__).resolve().parent.parent
 SHEET = (300.0, 200.0)

@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 import linkfab
-from linkfab import layers, layers_solve
 from linkfab.cli.main import main
 from linkfab.errors import DesignError, LayeringError
+from linkfab.layering import assign as layers
+from linkfab.layering import solve as layers_solve
 
 ROOT = Path(__file__).resolve().parents[1]
 FIX = Path(__file__).resolve().parent / "fixtures"

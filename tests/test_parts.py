@@ -15,8 +15,8 @@ import pytest
 from scipy.spatial import ConvexHull
 
 import linkfab
-from linkfab import parts as P
 from linkfab.errors import DesignError
+from linkfab.fabrication import parts as P
 
 FIX = Path(__file__).parent / "fixtures"
 

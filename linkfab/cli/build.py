@@ -62,8 +62,8 @@ def cmd_build(args: argparse.Namespace) -> int:
 
 def _note_unused_options(args: argparse.Namespace) -> None:
     """Say when an option cannot apply to a design's process (e.g. --kerf for fdm)."""
-    from linkfab.design import load
     from linkfab.errors import LinkfabError
+    from linkfab.model.design import load
 
     laser_opts = [o for o, v in (("--sheet", args.sheet), ("--kerf", args.kerf)) if v is not None]
     fdm_opts = ["--bed"] if args.bed is not None else []

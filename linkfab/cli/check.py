@@ -16,8 +16,8 @@ from linkfab.pipeline.outdir import check_outputs, write_text_atomic
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from linkfab.design import load
-    from linkfab.interference import check_interference
+    from linkfab.checks.interference import check_interference
+    from linkfab.model.design import load
 
     check_outputs(args.json)
     lk = load(args.design)

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from linkfab.design import Linkage
 from linkfab.errors import LinkfabError
+from linkfab.model.design import Linkage
 
 
 def refuse_samples_on_profile(lk: Linkage, samples: int | None) -> None:

@@ -18,10 +18,10 @@ import os
 import sys
 from pathlib import Path
 
-from linkfab import design
 from linkfab.editing.editor import EditResult, edit, read_spec
 from linkfab.errors import EXIT_FAIL, EXIT_OK, InternalError, OutputError
-from linkfab.motion import simulate
+from linkfab.kinematics.motion import simulate
+from linkfab.model import design
 from linkfab.pipeline.outdir import check_outputs, write_atomic, write_text_atomic
 from linkfab.present.figures import plot_edit
 

@@ -14,7 +14,9 @@ from linkfab.present.layering import layering_dict, layers_summary
 
 
 def cmd_layers(args: argparse.Namespace) -> int:
-    from linkfab import design, layers, motion
+    from linkfab.kinematics import motion
+    from linkfab.layering import assign as layers
+    from linkfab.model import design
 
     check_outputs(args.json, png=(args.plot,))
     lk = design.load(args.design)

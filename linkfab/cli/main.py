@@ -17,7 +17,6 @@ import threading
 import traceback
 from collections.abc import Callable
 
-from linkfab.cycle import DEFAULT_MIN_MARGIN
 from linkfab.errors import (
     EXIT_FAIL,
     EXIT_INTERNAL,
@@ -31,6 +30,7 @@ from linkfab.errors import (
     exit_code,
     on_sigterm,
 )
+from linkfab.kinematics.cycle import DEFAULT_MIN_MARGIN
 
 __all__ = ["EXIT_FAIL", "EXIT_INTERNAL", "EXIT_INTERRUPTED", "EXIT_OK", "EXIT_USAGE", "main"]
 

@@ -10,10 +10,10 @@ import sys
 import numpy as np
 
 from linkfab.cli.common import refuse_samples_on_profile
-from linkfab.cycle import DEFAULT_MIN_MARGIN
-from linkfab.design import load
 from linkfab.errors import EXIT_FAIL, EXIT_OK
-from linkfab.motion import simulate
+from linkfab.kinematics.cycle import DEFAULT_MIN_MARGIN
+from linkfab.kinematics.motion import simulate
+from linkfab.model.design import load
 from linkfab.pipeline.outdir import check_outputs, write_atomic, write_text_atomic
 from linkfab.present import motion as report
 

@@ -30,7 +30,6 @@ from typing import Any
 
 import numpy as np
 
-from linkfab.design import Linkage
 from linkfab.editing.spec import (  # noqa: F401  (re-exported: the spec is part of the edit API)
     DEFAULT_ENCLOSURE_TOLERANCE,
     DEFAULT_MARGIN,
@@ -49,8 +48,9 @@ from linkfab.editing.spec import (  # noqa: F401  (re-exported: the spec is part
     spec_from_dict,
 )
 from linkfab.errors import DesignError, EditError
-from linkfab.motion import Motion, simulate
-from linkfab.plan import plan
+from linkfab.kinematics.motion import Motion, simulate
+from linkfab.model.design import Linkage
+from linkfab.model.plan import plan
 
 BAR_TOLERANCE = 0.01  # mm: a bar length bound is met within this
 MARGIN_TOLERANCE = 1e-3  # the margin limit is met within 0.1 × this

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from linkfab.errors import EditError
-from linkfab.tomlio import ErrorAt, no_unknown, number, parse, read_text
+from linkfab.model.tomlio import ErrorAt, no_unknown, number, parse, read_text
 
 DEFAULT_TARGET_TOLERANCE = 0.01  # mm
 DEFAULT_PRESERVE_TOLERANCE = 0.1  # mm

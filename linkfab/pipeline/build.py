@@ -10,14 +10,14 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from linkfab.interference import InterferenceReport
-from linkfab.design import Linkage, load
+from linkfab.checks.interference import InterferenceReport
 from linkfab.errors import LinkfabError, stage
 from linkfab.fabrication import export
 from linkfab.fabrication.export import Sheet
-from linkfab.layers import Layering
-from linkfab.motion import Motion
-from linkfab.parts import PartSet
+from linkfab.fabrication.parts import PartSet
+from linkfab.kinematics.motion import Motion
+from linkfab.layering.assign import Layering
+from linkfab.model.design import Linkage, load
 from linkfab.pipeline import outdir
 from linkfab.pipeline.progress import Progress, Timer
 from linkfab.pipeline.report import report_dict

@@ -12,9 +12,7 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from linkfab.interference import InterferenceReport, check_interference
-from linkfab.cycle import DEFAULT_MIN_MARGIN, check_cycle
-from linkfab.design import Linkage
+from linkfab.checks.interference import InterferenceReport, check_interference
 from linkfab.errors import (
     InterferenceError,
     LayeringError,
@@ -25,9 +23,11 @@ from linkfab.errors import (
 )
 from linkfab.fabrication import export
 from linkfab.fabrication.export import Sheet
-from linkfab.layers import Layering, assign_layers
-from linkfab.motion import Motion, simulate
-from linkfab.parts import PartSet, make_parts
+from linkfab.fabrication.parts import PartSet, make_parts
+from linkfab.kinematics.cycle import DEFAULT_MIN_MARGIN, check_cycle
+from linkfab.kinematics.motion import Motion, simulate
+from linkfab.layering.assign import Layering, assign_layers
+from linkfab.model.design import Linkage
 from linkfab.pipeline.progress import Timer, quiet
 
 # the errors of a design that fails a check

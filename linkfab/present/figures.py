@@ -10,12 +10,12 @@ from typing import TYPE_CHECKING
 import matplotlib
 import numpy as np
 
-from linkfab.design import Linkage
 from linkfab.errors import LayeringError
-from linkfab.geometry import convex_hull
-from linkfab.layers import Conflict, Layering, _keepout
-from linkfab.motion import Motion, simulate
-from linkfab.plan import plan
+from linkfab.kinematics.motion import Motion, simulate
+from linkfab.layering.assign import Conflict, Layering, _keepout
+from linkfab.model.design import Linkage
+from linkfab.model.geometry import convex_hull
+from linkfab.model.plan import plan
 
 if TYPE_CHECKING:
     from linkfab.editing.editor import EditResult
@@ -135,7 +135,7 @@ def plot_layers(lk: Linkage, positions: np.ndarray, lay: Layering, path: str | P
     from matplotlib.figure import Figure
     from matplotlib.patches import Polygon
 
-    from linkfab import geometry as geo
+    from linkfab.model import geometry as geo
 
     mc = lay.min_clearance
     s = mc.sample if mc is not None else 0
@@ -230,8 +230,8 @@ def no_stack_figure(lk: Linkage, m: Motion, err: LayeringError):
     from matplotlib.figure import Figure
     from matplotlib.patches import Circle, Polygon
 
-    from linkfab import geometry as geo
-    from linkfab import motion
+    from linkfab.kinematics import motion
+    from linkfab.model import geometry as geo
 
     c = _shown_conflict(err)
     phi = np.asarray(m.angles, float)

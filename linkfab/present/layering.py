@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import math
 
-from linkfab.design import Linkage
-from linkfab.layers import Conflict, Layering
+from linkfab.layering.assign import Conflict, Layering
+from linkfab.model.design import Linkage
 
 
 def _deg(rad: float) -> float:

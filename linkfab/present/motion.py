@@ -6,9 +6,9 @@ import io
 
 import numpy as np
 
-from linkfab.design import Linkage
-from linkfab.motion import Motion
-from linkfab.plan import plan
+from linkfab.kinematics.motion import Motion
+from linkfab.model.design import Linkage
+from linkfab.model.plan import plan
 
 
 def trace_stats(m: Motion, joint: str) -> dict:

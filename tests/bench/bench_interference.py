@@ -31,11 +31,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from linkfab import interference as itf
-from linkfab.design import load
-from linkfab.layers import assign_layers
-from linkfab.motion import simulate
-from linkfab.parts import make_parts
+from linkfab.checks import interference as itf
+from linkfab.fabrication.parts import make_parts
+from linkfab.kinematics.motion import simulate
+from linkfab.layering.assign import assign_layers
+from linkfab.model.design import load
 
 
 class Build:

@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import DesignError
-from .tomlio import ErrorAt, no_unknown, number, parse, read_source
+from linkfab.errors import DesignError
+from linkfab.model.tomlio import ErrorAt, no_unknown, number, parse, read_source
 
 FORMAT = 1
 NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
@@ -479,7 +479,10 @@ def _fabrication(err: ErrorAt, f: Any) -> Fabrication:
             f"[fabrication] bar_width {fab.bar_width} leaves no material around holes of "
             f"{fab.hole_diameter} (pin_diameter + clearance)"
         )
-    from .hardware import fastener, keepout_layers  # (hardware imports this module)
+    from linkfab.fabrication.hardware import (  # (hardware imports this module)
+        fastener,
+        keepout_layers,
+    )
 
     reach = keepout_layers(fab)
     if max(reach) > MAX_REACH:

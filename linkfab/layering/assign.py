@@ -63,12 +63,11 @@ from types import MappingProxyType
 
 import numpy as np
 
-from . import geometry as geo
-from .cycle import check_between
-from .design import Linkage
-from .errors import DesignError, LayeringError, LockupError
-from .hardware import keepout_layers, keepout_radius
-from .layers_solve import (  # noqa: F401  (solver internals, re-exported for tests)
+from linkfab.errors import DesignError, LayeringError, LockupError
+from linkfab.fabrication.hardware import keepout_layers, keepout_radius
+from linkfab.kinematics.cycle import check_between
+from linkfab.kinematics.motion import Motion, closing_step, simulate
+from linkfab.layering.solve import (  # noqa: F401  (solver internals, re-exported for tests)
     _HEURISTIC_ORDERS,
     MILP_TIME,
     SEARCH_TIME,
@@ -95,7 +94,8 @@ from .layers_solve import (  # noqa: F401  (solver internals, re-exported for te
     _turn_bolts,
     _violations,
 )
-from .motion import Motion, closing_step, simulate
+from linkfab.model import geometry as geo
+from linkfab.model.design import Linkage
 
 MAX_DEPTH = 10  # bisections of a sampling step (1/1024 of it) before giving up on a pair
 MAX_PAIR_SAMPLES = 10_000_000

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .design import Linkage
-from .errors import DesignError
+from linkfab.errors import DesignError
+from linkfab.model.design import Linkage
 
 
 def frame_joints(linkage: Linkage) -> dict[str, tuple[int, int]]:

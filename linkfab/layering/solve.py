@@ -15,7 +15,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-from .errors import LayeringError
+from linkfab.errors import LayeringError
 
 SEARCH_TIME = 10.0  # seconds of exact search before the best stack found is used
 SPAN_TIME = 3.0  # of which at most this long for the least span, once the count is known

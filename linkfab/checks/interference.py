@@ -42,16 +42,16 @@ from typing import Any
 
 import numpy as np
 
-from .design import Linkage
-from .errors import DesignError, LayeringError, LinkfabError
-from .geometry import component_frames
-from .meshes import (  # noqa: F401  (re-exported for callers of the check)
+from linkfab.errors import DesignError, LayeringError, LinkfabError
+from linkfab.fabrication.meshes import (  # noqa: F401  (re-exported for callers of the check)
     ANGULAR_TOLERANCE,
     LINEAR_TOLERANCE,
     PartMesh,
     bounding_core,
     mesh_part,
 )
+from linkfab.model.design import Linkage
+from linkfab.model.geometry import component_frames
 
 VOLUME_TOL = 1e-6  # mm³: intersection volumes above this are collisions
 CONTACT = 1e-3  # mm: gaps below this are contacts (collisions without volume)
@@ -542,16 +542,16 @@ def _inputs(x: Any, poses: Any = None) -> tuple[Linkage, Any, Any, list, str]:
     A Linkage whose components alone make too many pair-poses is refused before its
     layering and parts are made."""
     if isinstance(x, (str, Path)):
-        from .design import load
+        from linkfab.model.design import load
 
         x = load(x)
     if isinstance(x, Linkage):
         C = len(x.components)
         n = len(x.motion.phi())
         _check_work(x, len(pose_samples(n, poses)), C * (C - 1) // 2, at_least=True)
-        from .layers import assign_layers
-        from .motion import simulate
-        from .parts import make_parts
+        from linkfab.fabrication.parts import make_parts
+        from linkfab.kinematics.motion import simulate
+        from linkfab.layering.assign import assign_layers
 
         motion = simulate(x)
         note = ""
@@ -647,7 +647,7 @@ def _core_bound(meshes: Sequence[PartMesh], T: np.ndarray, ia: np.ndarray,
     """Lower bound of the distance of pairs (ia[k], ib[k]) at every pose from their
     cores: each part lies in (core ⊕ disc(radius)) × [z_min, z_max], so the parts are at
     least sqrt(d_xy² + d_z²) apart. Shape (m, K)."""
-    from .geometry import polygon_distance
+    from linkfab.model.geometry import polygon_distance
 
     core = np.stack([mk.core for mk in meshes])  # (P, 4, 2)
     rad = np.array([mk.radius for mk in meshes])

@@ -7,10 +7,10 @@ import math
 
 import numpy as np
 
-from linkfab.design import Linkage
 from linkfab.errors import LockupError, MarginError
-from linkfab.motion import Motion, simulate
-from linkfab.plan import plan
+from linkfab.kinematics.motion import Motion, simulate
+from linkfab.model.design import Linkage
+from linkfab.model.plan import plan
 from linkfab.present.motion import cycle_summary
 
 BETWEEN_STEP = math.radians(0.5)

@@ -10,7 +10,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from .errors import DesignError
+from linkfab.errors import DesignError
 
 
 def printable(text: str) -> str:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .design import Fabrication
+from linkfab.model.design import Fabrication
 
 
 @dataclass(frozen=True)

@@ -18,8 +18,8 @@ from functools import cached_property
 
 import numpy as np
 
-from .design import Linkage
-from .errors import DesignError
+from linkfab.errors import DesignError
+from linkfab.model.design import Linkage
 
 RULES = ("fixed", "motor", "triangle")
 

@@ -13,9 +13,9 @@ from functools import cached_property
 
 import numpy as np
 
-from .design import MAX_COORD, MAX_SAMPLES, Linkage, whole_turns
-from .errors import DesignError, LockupError
-from .plan import Plan, Step, plan
+from linkfab.errors import DesignError, LockupError
+from linkfab.model.design import MAX_COORD, MAX_SAMPLES, Linkage, whole_turns
+from linkfab.model.plan import Plan, Step, plan
 
 # h² below -_LOCK_TOL·l̄_ik² means the triangle cannot close (rounding at t = ±1 is not).
 _LOCK_TOL = 1e-12

@@ -1,0 +1,1 @@
+"""Checks: 3D interference of the fabricated parts over the cycle."""

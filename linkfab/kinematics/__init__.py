@@ -1,0 +1,1 @@
+"""Kinematics: the motion cycle (`simulate`, `Motion`) and its checks."""

@@ -1,0 +1,1 @@
+"""Layering: collision-free stacks of the parts over the continuous motion."""

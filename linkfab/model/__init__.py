@@ -1,0 +1,1 @@
+"""The model: design files into an immutable `Linkage`, and its `Plan`."""
