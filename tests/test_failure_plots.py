@@ -82,7 +82,7 @@ def test_no_stack_figure_highlights_the_pin_and_part_at_the_sample_where_they_me
     # the culprit pin: its hardware disc, red, at the pin's position there
     (disc,) = _by_gid(fig, "conflict:O1")
     np.testing.assert_allclose(disc.center, pose[lk.joint_index("O1")])
-    assert disc.radius == layers._keepout(lk)["O1"][0]
+    assert disc.radius == layers.pin_keepout(lk)["O1"][0]
     assert disc.get_facecolor()[:3] == (1.0, 0.0, 0.0)
     # named in red; the other parts drawn faintly, not highlighted
     labels = {a.get_gid(): a.get_text() for a in fig.findobj(lambda a: hasattr(a, "get_text"))

@@ -20,7 +20,9 @@ import linkfab
 from linkfab.checks import interference as itf
 from linkfab.cli.main import main
 from linkfab.errors import InterferenceError, LinkfabError
+from linkfab.fabrication.parts import make_parts
 from linkfab.kinematics.motion import simulate
+from linkfab.layering.assign import pinned_layering
 from linkfab.model.design import load
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -247,18 +249,14 @@ def test_crossing_bars_on_one_layer(crossing_report):
 
 
 def _parts_of(lk):
-    from linkfab.fabrication.parts import make_parts
-
-    return make_parts(lk, itf._as_pinned(lk))
+    return make_parts(lk, pinned_layering(lk, simulate(lk)))
 
 
 def test_crossing_matches_brute_force():
     lk = load(CROSSING)
-    from linkfab.fabrication.parts import make_parts
-
-    lay = itf._as_pinned(lk)
-    build = SimpleNamespace(linkage=lk, motion=simulate(lk), layering=lay,
-                            parts=make_parts(lk, lay))
+    motion = simulate(lk)
+    lay = pinned_layering(lk, motion)
+    build = SimpleNamespace(linkage=lk, motion=motion, layering=lay, parts=make_parts(lk, lay))
     samples = list(range(36, 60, 2))
     rep = itf.check_interference(build, poses=samples)
     brute = _brute(build, samples)
@@ -480,7 +478,7 @@ def test_report_dict_and_summary(crossing_report, jansen_report):
 
 
 def test_bad_input():
-    with pytest.raises(LinkfabError, match="expected a BuildResult"):
+    with pytest.raises(LinkfabError, match="expected a Linkage, a design file or a pipeline result"):
         itf.check_interference(42)
 
 

@@ -38,7 +38,7 @@ from collections.abc import Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -50,8 +50,11 @@ from linkfab.fabrication.meshes import (  # noqa: F401  (re-exported for callers
     bounding_core,
     mesh_part,
 )
-from linkfab.model.design import Linkage
-from linkfab.model.geometry import component_frames
+from linkfab.fabrication.parts import PartSet, make_parts
+from linkfab.kinematics.motion import Motion, simulate
+from linkfab.layering.assign import Layering, assign_layers, pinned_layering
+from linkfab.model.design import Linkage, load
+from linkfab.model.geometry import component_frames, polygon_distance
 
 VOLUME_TOL = 1e-6  # mm³: intersection volumes above this are collisions
 CONTACT = 1e-3  # mm: gaps below this are contacts (collisions without volume)
@@ -127,16 +130,10 @@ def pose_samples(n: int, poses: int | Sequence[int] | None = None,
     return np.unique(idx.astype(int))
 
 
-def _critical_samples(layering: Any) -> list[int]:
-    """Samples of least 2D clearance found by the layering (`Layering.min_clearance`)."""
-    out = []
-    for attr in ("min_clearance", "critical"):
-        v = getattr(layering, attr, None)
-        for item in v if isinstance(v, (list, tuple)) else [v]:
-            s = getattr(item, "sample", item)
-            if isinstance(s, (int, np.integer)) and not isinstance(s, bool):
-                out.append(int(s))
-    return out
+def _critical_samples(layering: Layering | None) -> list[int]:
+    """The sample of least 2D clearance found by the layering (`Layering.min_clearance`)."""
+    mc = None if layering is None else layering.min_clearance
+    return [] if mc is None else [int(mc.sample)]
 
 
 # -- report ------------------------------------------------------------------------------------
@@ -396,9 +393,11 @@ def _pair_count(linkage: Linkage, parts: Sequence[Any]) -> int:
 
 
 def check_interference(
-    build_or_linkage: Any,
+    source: Linkage | str | Path | Pipeline,
     poses: int | Sequence[int] | None = None,
     *,
+    motion: Motion | None = None,
+    layering: Layering | None = None,
     parts: Sequence[Any] | None = None,
     search: float = SEARCH,
     resolution: float = RESOLUTION,
@@ -410,15 +409,17 @@ def check_interference(
     """Check that no two fabricated parts collide at any tested pose of the cycle.
 
     Args:
-        build_or_linkage: a `build.BuildResult` (anything with `.linkage`, `.motion`,
-            `.layering`, `.parts`), a Linkage or a design file (then it is simulated,
-            layered and its parts are made here; if the layering refuses a design whose
-            layers are pinned, the pinned stack is checked as given, see `_as_pinned`).
+        source: a Linkage or a design file, or a pipeline result (`linkfab.Verified`,
+            `linkfab.BuildResult`: anything that is a `Pipeline`). For a Linkage, what
+            `motion`, `layering` and `parts` do not give is made here: its cycle, its
+            layering (if that refuses a design whose layers are pinned, the pinned stack
+            is checked as given: `layering.pinned_layering`), its parts and hardware.
+        motion, layering: of the Linkage, when already computed.
         poses: None (every motion sample), a number N of samples evenly spread over
             the cycle, or explicit sample indices. The first two always add the
             layering's sample of least 2D clearance.
-        parts: parts to check instead of the build's (duck type: name, kind,
-            component, joint, solid).
+        parts: a PartSet (its hardware at the pins is checked too), or the parts to
+            check instead of the build's (each with name, kind, component, joint, solid).
         search: exact gaps are reported up to this distance, mm.
         resolution: each pair's minimum clearance is found to within this, mm.
         contact: a gap below this is a contact, reported as a collision, mm.
@@ -437,9 +438,8 @@ def check_interference(
             "check_interference: need 0 <= contact < search, resolution >= 0, "
             "0 < angular_tolerance <= 1, tolerance > 0 and jobs >= 1")
     tp = time.perf_counter()
-    linkage, motion, layering, built, note = _inputs(build_or_linkage, poses)
+    linkage, motion, layering, parts, note = _inputs(source, poses, motion, layering, parts)
     t0 = time.perf_counter()
-    parts = list(built if parts is None else parts)
     names = [str(p.name) for p in parts]
     if not parts:
         raise DesignError(f"{linkage.source}: no parts to check")
@@ -537,73 +537,51 @@ def broad_phase(meshes: Sequence[PartMesh], T: np.ndarray, pairs: Sequence[tuple
     return box
 
 
-def _inputs(x: Any, poses: Any = None) -> tuple[Linkage, Any, Any, list, str]:
-    """(linkage, motion, layering, parts, note) from a BuildResult, a Linkage or a path.
-    A Linkage whose components alone make too many pair-poses is refused before its
+@runtime_checkable
+class Pipeline(Protocol):
+    """What a pipeline result holds: `linkfab.Verified`, `linkfab.BuildResult`."""
+
+    linkage: Linkage
+    motion: Motion
+    layering: Layering
+    parts: PartSet
+
+
+def _inputs(source: Linkage | str | Path | Pipeline, poses: Any, motion: Motion | None,
+            layering: Layering | None, parts: Sequence[Any] | None,
+            ) -> tuple[Linkage, Motion, Layering | None, list, str]:
+    """(linkage, motion, layering, parts with their hardware, note) of what to check. A
+    Linkage whose components alone make too many pair-poses is refused before its
     layering and parts are made."""
-    if isinstance(x, (str, Path)):
-        from linkfab.model.design import load
-
-        x = load(x)
-    if isinstance(x, Linkage):
-        C = len(x.components)
-        n = len(x.motion.phi())
-        _check_work(x, len(pose_samples(n, poses)), C * (C - 1) // 2, at_least=True)
-        from linkfab.fabrication.parts import make_parts
-        from linkfab.kinematics.motion import simulate
-        from linkfab.layering.assign import assign_layers
-
-        motion = simulate(x)
-        note = ""
-        try:
-            layering = assign_layers(x, motion)
-        except LayeringError as e:
-            if not any(c.layer is not None for c in x.components.values()):
-                raise
-            layering = _as_pinned(x)
-            note = f"the layering refused the pinned layers ({e}); checked the pinned stack"
-        return x, motion, layering, _with_fasteners(make_parts(x, layering)), note
-    linkage = getattr(x, "linkage", None)
-    motion = getattr(x, "motion", None)
-    if not isinstance(linkage, Linkage) or motion is None or getattr(x, "parts", None) is None:
-        raise LinkfabError("check_interference: expected a BuildResult (with linkage, motion, "
-                           f"layering and parts), a Linkage or a design file, got "
-                           f"{type(x).__name__}")
-    return linkage, motion, getattr(x, "layering", None), _with_fasteners(x.parts), ""
-
-
-def _with_fasteners(parts: Any) -> list:
-    """The parts, and the hardware at the pins when they come as a PartSet."""
-    extra = parts.fasteners() if hasattr(parts, "fasteners") else ()
-    return list(parts) + list(extra)
-
-
-@dataclass(frozen=True)
-class PinnedLayering:
-    """The stack a design pins, taken as given: pinned components keep their layer, the
-    others get one new layer each above the highest pinned one, in file order.
-
-    Attributes:
-        layer: component -> layer. count: number of layers. pins: {} (make_parts spans
-        each pin over the layers of its components). min_clearance: None.
-    """
-
-    layer: dict
-    count: int
-    pins: dict = field(default_factory=dict)
-    min_clearance: Any = None
-
-
-def _as_pinned(linkage: Linkage) -> PinnedLayering:
-    comps = linkage.components.values()
-    top = max(c.layer for c in comps if c.layer is not None)
-    layer, k = {}, top + 1
-    for c in comps:
-        if c.layer is not None:
-            layer[c.name] = c.layer
-        else:
-            layer[c.name], k = k, k + 1
-    return PinnedLayering(layer, max(layer.values()) + 1)
+    if isinstance(source, (str, Path)):
+        source = load(source)
+    note = ""
+    if isinstance(source, Linkage):
+        lk = source
+        if parts is None:
+            C = len(lk.components)
+            _check_work(lk, len(pose_samples(len(lk.motion.phi()), poses)), C * (C - 1) // 2,
+                        at_least=True)
+        motion = simulate(lk) if motion is None else motion
+        if layering is None and parts is None:
+            try:
+                layering = assign_layers(lk, motion)
+            except LayeringError as e:
+                if not any(c.layer is not None for c in lk.components.values()):
+                    raise
+                layering = pinned_layering(lk, motion)
+                note = f"the layering refused the pinned layers ({e}); checked the pinned stack"
+        if parts is None:
+            parts = make_parts(lk, layering)
+    elif isinstance(source, Pipeline):
+        lk, motion, layering = source.linkage, source.motion, source.layering
+        parts = source.parts if parts is None else parts
+    else:
+        raise LinkfabError("check_interference: expected a Linkage, a design file or a "
+                           f"pipeline result (linkfab.Verified, BuildResult), got "
+                           f"{type(source).__name__}")
+    hardware = list(parts.fasteners()) if isinstance(parts, PartSet) else []
+    return lk, motion, layering, list(parts) + hardware, note
 
 
 def _pairs(linkage: Linkage, meshes: Sequence[PartMesh]):
@@ -647,7 +625,6 @@ def _core_bound(meshes: Sequence[PartMesh], T: np.ndarray, ia: np.ndarray,
     """Lower bound of the distance of pairs (ia[k], ib[k]) at every pose from their
     cores: each part lies in (core ⊕ disc(radius)) × [z_min, z_max], so the parts are at
     least sqrt(d_xy² + d_z²) apart. Shape (m, K)."""
-    from linkfab.model.geometry import polygon_distance
 
     core = np.stack([mk.core for mk in meshes])  # (P, 4, 2)
     rad = np.array([mk.radius for mk in meshes])

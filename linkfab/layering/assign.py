@@ -7,7 +7,7 @@ pin (a joint shared by two or more components) joining parts on layers a < b pas
 through every layer a..b (with a spacer ring of bar_width on the layers none of its parts
 is on), and its bought hardware reaches `below` layers under a and `above` layers over b
 (the nut and the bolt head, see `hardware`; none for a motor shaft). Its footprint is the
-disc that holds all of that (`_keepout`).
+disc that holds all of that (`pin_keepout`).
 
 Rules of a valid stack:
 - two components that share a joint are on different layers;
@@ -182,7 +182,8 @@ class Layering:
             `directions_optimal`, else for the directions chosen).
         span: total pin span, sum over pins of highest − lowest.
         span_optimal: whether `span` is proven minimal for `count` layers.
-        method: "search" (exact search) or "heuristic" (the search ran out of time).
+        method: "search" (exact search), "heuristic" (the search ran out of time) or
+            "pinned" (the stack the file pins, taken as given: `pinned_layering`).
         z: per layer (z0, z1) in mm: z0 = k·(thickness + layer_gap), z1 = z0 + thickness.
         min_clearance: smallest sampled clearance between parts sharing a layer, or None.
         clearance_bound: a lower bound of that clearance over the continuous motion
@@ -335,7 +336,7 @@ class Sweep:
     grow: np.ndarray | None = None
 
 
-def _keepout(lk: Linkage) -> dict[str, tuple[float, tuple[int, int]]]:
+def pin_keepout(lk: Linkage) -> dict[str, tuple[float, tuple[int, int]]]:
     """pin -> (radius of its disc, (below, above): layers beyond its span it reaches).
     The disc holds the spacer rings it gets on empty layers of its span (bar_width/2)
     and its bought hardware (nut below, bolt head above, washers); a motor shaft has no
@@ -355,7 +356,7 @@ def _parts(lk: Linkage):
     hmax = int(sizes.max())
     pad = np.array([np.concatenate([h, np.repeat(h[-1:], hmax - len(h))]) for h in hulls])
     C = len(lk.components)
-    keep = _keepout(lk)
+    keep = pin_keepout(lk)
     radius = np.array([geo.footprint_radius(lk)] * C + [keep[p][0] for p in pins])
     names = tuple(lk.components) + tuple(pins)
     return names, C, pad, sizes, radius
@@ -751,7 +752,7 @@ def _problem(lk: Linkage, sw: Sweep) -> _Problem:
         np.array([comps.index(c) for c in lk.components_of(p)]) for p in pins
     )
     pinned = {i: c.layer for i, c in enumerate(lk.components.values()) if c.layer is not None}
-    keep = _keepout(lk)
+    keep = pin_keepout(lk)
     return _Problem(
         comps,
         np.array(edges, int).reshape(-1, 2),
@@ -820,4 +821,47 @@ def _layering(lk, pos, phi, sw: Sweep, prob: _Problem, sol: _Solution,
         samples=len(phi),
         closed=sw.closed,
         refined=sw.refined,
+    )
+
+
+def pinned_layering(linkage: Linkage, motion: Motion) -> Layering:
+    """The stack a design pins, taken as given (for checking a pinned stack that the
+    layering refuses): pinned components keep their layer, the others get one new layer
+    each above the highest pinned one, in file order; nothing of it is proven."""
+    comps = linkage.components.values()
+    top = max((c.layer for c in comps if c.layer is not None), default=-1)
+    layer, k = {}, top + 1
+    for c in comps:
+        if c.layer is not None:
+            layer[c.name] = c.layer
+        else:
+            layer[c.name], k = k, k + 1
+    count = max(layer.values()) + 1
+    spans = {}
+    for j in linkage.pins:
+        ls = [layer[c] for c in linkage.components_of(j)]
+        spans[j] = (min(ls), max(ls))
+    keep = pin_keepout(linkage)
+    fab = linkage.fabrication
+    pitch = fab.thickness + fab.layer_gap
+    return Layering(
+        layer=MappingProxyType(layer),
+        count=count,
+        pins=MappingProxyType(spans),
+        keepout=MappingProxyType({j: keep[j][1] for j in spans}),
+        heads_down=frozenset(),
+        directions_optimal=False,
+        conflicts=(),
+        pin_conflicts=(),
+        pin_pairs=(),
+        optimal=False,
+        span=sum(b - a for a, b in spans.values()),
+        span_optimal=False,
+        method="pinned",
+        z=tuple((i * pitch, i * pitch + fab.thickness) for i in range(count)),
+        min_clearance=None,
+        clearance_bound=None,
+        samples=int(np.asarray(motion.positions).shape[-3]),
+        closed=motion.closing is not None,
+        refined=0,
     )

@@ -156,10 +156,7 @@ def layout(lk: Linkage, ps: PartSet, opts: BuildOptions) -> list[Sheet]:
 def interference(lk: Linkage, motion: Motion, layering: Layering, ps: PartSet,
                  ) -> InterferenceReport:
     """The 3D check of the parts and their hardware; InterferenceError when they collide."""
-    from types import SimpleNamespace  # (until check_interference takes typed inputs)
-
-    rep = check_interference(SimpleNamespace(linkage=lk, motion=motion, layering=layering,
-                                             parts=ps))
+    rep = check_interference(lk, motion=motion, layering=layering, parts=ps)
     if not rep.ok:
         cols = list(rep.collisions)
         pairs = list(dict.fromkeys((c.a, c.b) for c in cols))

@@ -12,7 +12,7 @@ import numpy as np
 
 from linkfab.errors import LayeringError
 from linkfab.kinematics.motion import Motion, simulate
-from linkfab.layering.assign import Conflict, Layering, _keepout
+from linkfab.layering.assign import Conflict, Layering, pin_keepout
 from linkfab.model.design import Linkage
 from linkfab.model.geometry import convex_hull
 from linkfab.model.plan import plan
@@ -163,7 +163,7 @@ def plot_layers(lk: Linkage, positions: np.ndarray, lay: Layering, path: str | P
         c = poly.mean(axis=0)
         ax.annotate(name, c, fontsize=7, ha="center", va="center", zorder=100)
     rp = geo.pin_radius(lk)
-    keep = _keepout(lk)  # the disc the layering keeps clear: hardware and spacer rings
+    keep = pin_keepout(lk)  # the disc the layering keeps clear: hardware and spacer rings
     t = np.linspace(0, 2 * np.pi, 33)
     for p in lay.pins:
         x, y = pose[lk.joint_index(p)]
@@ -267,7 +267,7 @@ def no_stack_figure(lk: Linkage, m: Motion, err: LayeringError):
             gid=f"conflict-label:{name}" if red else None,
         )
     rp = geo.pin_radius(lk)
-    keep = _keepout(lk)
+    keep = pin_keepout(lk)
     for p in lk.pins:
         x, y = pose[lk.joint_index(p)]
         red = p in hot_pins

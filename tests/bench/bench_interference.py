@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from linkfab.layering.assign import pinned_layering
+
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
@@ -42,7 +44,7 @@ class Build:
     def __init__(self, path: Path, pinned: bool = False):
         self.linkage = load(path)
         self.motion = simulate(self.linkage)
-        self.layering = (itf._as_pinned(self.linkage) if pinned
+        self.layering = (pinned_layering(self.linkage, self.motion) if pinned
                          else assign_layers(self.linkage, self.motion))
         self.parts = make_parts(self.linkage, self.layering)
 
