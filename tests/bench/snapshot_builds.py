@@ -3,7 +3,7 @@ output: the volume and bounding box of every STEP and STL, the DXF entities, the
 report.json without times, versions and hashes, the trajectories, layer counts and
 clearances. Not a pytest test (it builds everything: about a minute).
 
-    python tests/bench/snapshot_builds.py save before.json
+    python tests/bench/snapshot_builds.py save before.json   (from the checkout)
     python tests/bench/snapshot_builds.py compare before.json
 """
 
@@ -18,7 +18,7 @@ import numpy as np
 
 import linkfab
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path.cwd()  # run from the checkout to fingerprint
 SKIP_KEYS = {"timings", "versions", "sha256", "files", "seconds", "source"}
 
 
@@ -38,7 +38,7 @@ def _step(path: Path) -> dict:
     shape = bd.import_step(str(path))
     bb = shape.bounding_box()
     return {"volume": round(shape.volume, 3),
-            "bbox": [round(x, 4) for x in (*bb.min.to_tuple(), *bb.max.to_tuple())]}
+            "bbox": [round(x, 4) for x in (*tuple(bb.min), *tuple(bb.max))]}
 
 
 def _stl(path: Path) -> dict:
