@@ -49,7 +49,21 @@ class LockupError(CheckError, DesignError):
 
 
 class LayeringError(CheckError, DesignError):
-    """No collision-free stack of layers exists under the design's pinned layers."""
+    """No collision-free stack of layers exists under the design's pinned layers.
+
+    Attributes:
+        conflicts: the rules that cannot all hold together (layering `Conflict`s; a pin's
+            with the pin's joint as `a`). pinned: component -> layer of the pinned
+            components involved.
+    """
+
+    def __init__(self, message: str, *, conflicts: tuple = (), pinned: dict | None = None):
+        super().__init__(message)
+        self.conflicts, self.pinned = tuple(conflicts), dict(pinned or {})
+
+    def named(self, source: str) -> LayeringError:
+        """The same error with the design file first in its message."""
+        return LayeringError(f"{source}: {self}", conflicts=self.conflicts, pinned=self.pinned)
 
 
 class InterferenceError(CheckError):

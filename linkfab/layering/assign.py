@@ -256,9 +256,7 @@ def assign_layers(linkage: Linkage, motion: Motion | None = None) -> Layering:
     try:
         sol = _solve(prob)
     except LayeringError as e:  # name the design file, keep the structured culprits
-        named = LayeringError(f"{linkage.source}: {e}")
-        named.__dict__.update(e.__dict__)
-        raise named from None
+        raise e.named(linkage.source) from None
     turned, sol, directions = _turn_bolts(prob, sol)
     heads_down = frozenset(p for p, a, b in zip(prob.pins, prob.margin, turned.margin) if a != b)
     return _layering(linkage, pos, phi, sw, turned, sol, heads_down, directions)

@@ -266,9 +266,7 @@ def _raise(
         head = "the pinned layers make the stack impossible; these rules cannot all hold"
     else:
         head = "no collision-free stack of layers exists; these rules cannot all hold"
-    err = LayeringError(f"{head}: " + "; ".join(lines))
-    # structured culprits for callers and tests (attributes set on the instance)
-    err.conflicts = tuple(prob.edge_why[e] for e in bad_e) + tuple(  # type: ignore[attr-defined]
+    conflicts = tuple(prob.edge_why[e] for e in bad_e) + tuple(
         prob.block_why[b] for b in bad_b
     ) + tuple(prob.pair_why[k] for k in bad_p)
     if not together:  # the pinned components involved
@@ -279,8 +277,8 @@ def _raise(
         for k in bad_p:
             pins += [c for q in prob.pairs[k].tolist() for c in prob.members[q].tolist()]
         pins = sorted({c for c in pins if c in prob.pinned})
-    err.pinned = {prob.comps[c]: prob.pinned[c] for c in pins}  # type: ignore[attr-defined]
-    raise err
+    raise LayeringError(f"{head}: " + "; ".join(lines), conflicts=conflicts,
+                        pinned={prob.comps[c]: prob.pinned[c] for c in pins})
 
 
 def _lower_bound(prob: _Problem) -> int:

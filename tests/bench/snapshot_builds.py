@@ -19,7 +19,8 @@ import numpy as np
 import linkfab
 
 ROOT = Path.cwd()  # run from the checkout to fingerprint
-SKIP_KEYS = {"timings", "versions", "sha256", "files", "seconds", "source"}
+SKIP_KEYS = {"timings", "versions", "sha256", "files", "seconds", "source", "mesh_seconds",
+             "prepare_seconds", "pair_poses_per_second"}
 
 
 def _clean(v):
