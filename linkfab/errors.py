@@ -13,7 +13,8 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Iterator
 
-EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 3, 130, 143
+EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
+EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
 
 
 class LinkfabError(Exception):
@@ -109,11 +110,16 @@ class InternalError(LinkfabError):
 
     def __init__(self, stage: str, item: str, cause: BaseException):
         self.stage, self.item, self.cause = stage, item, cause
-        words = " ".join(str(cause).split()) or "(no message)"
-        dep = type(cause).__module__.split(".")[0]
-        origin = type(cause).__name__ if dep in ("builtins", "") else f"{dep} {type(cause).__name__}"
         where = f"{stage}, {item}" if item else stage
-        super().__init__(f"internal error in {where}: {origin}: {words}")
+        super().__init__(f"internal error in {where}: {foreign(cause)}")
+
+
+def foreign(exc: BaseException) -> str:
+    """A dependency's exception on one line: its package, its type and its own words
+    ("OCP StdFail_NotDone: BRep_API: command not done")."""
+    dep = type(exc).__module__.split(".")[0]
+    origin = type(exc).__name__ if dep in ("builtins", "") else f"{dep} {type(exc).__name__}"
+    return f"{origin}: {' '.join(str(exc).split()) or '(no message)'}"
 
 
 class Terminated(KeyboardInterrupt):
@@ -159,6 +165,20 @@ def stage(name: str, item: str = "") -> Iterator[None]:
         if stop is not None:
             raise type(stop)() from e
         raise InternalError(name, item, e) from e
+
+
+@contextlib.contextmanager
+def signals_blocked(*sigs: int) -> Iterator[None]:
+    """Block signals `sigs` (default SIGINT and SIGTERM) in this thread for the block;
+    they are delivered after it. Processes and threads started meanwhile inherit the
+    mask. For steps that must happen whole (two renames) or start quietly (workers)."""
+    import signal
+
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs or {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 @contextlib.contextmanager

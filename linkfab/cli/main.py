@@ -28,6 +28,7 @@ from linkfab.errors import (
     InternalError,
     LinkfabError,
     exit_code,
+    foreign,
     on_sigterm,
 )
 from linkfab.kinematics.cycle import DEFAULT_MIN_MARGIN
@@ -84,9 +85,7 @@ def _report(e: BaseException, *, debug: bool) -> int:
         where = f" {e.filename}" if e.filename else ""
         text = f"error: cannot write{where}: {e.strerror or e}"
     else:
-        dep = type(e).__module__.split(".")[0]
-        origin = type(e).__name__ if dep in ("builtins", "") else f"{dep} {type(e).__name__}"
-        text = f"internal error: {origin}: {' '.join(str(e).split()) or '(no message)'}"
+        text = f"internal error: {foreign(e)}"
     if code == EXIT_INTERNAL and not debug:
         text += " (run with --debug for the traceback)"
     try:

@@ -18,7 +18,13 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from linkfab.errors import EXIT_TERMINATED, LinkfabError, OutputError, Terminated
+from linkfab.errors import (
+    EXIT_TERMINATED,
+    LinkfabError,
+    OutputError,
+    Terminated,
+    signals_blocked,
+)
 from linkfab.pipeline import outdir
 from linkfab.pipeline.build import build
 from linkfab.pipeline.outdir import write_text_atomic
@@ -169,7 +175,7 @@ def _stop_workers(pool: ProcessPoolExecutor, outs: Sequence[str]) -> None:
     (`outdir.locked`). Ctrl-C and SIGTERM are held meanwhile: a second Ctrl-C cannot leave
     workers behind."""
 
-    with _signals_blocked(signal.SIGINT, signal.SIGTERM):
+    with signals_blocked(signal.SIGINT, signal.SIGTERM):
         procs = list((getattr(pool, "_processes", None) or {}).values())
         manager = getattr(pool, "_executor_manager_thread", None)
         pool.shutdown(wait=False, cancel_futures=True)
@@ -193,24 +199,12 @@ def _stop_workers(pool: ProcessPoolExecutor, outs: Sequence[str]) -> None:
                 pass  # OutputError: another build holds it (not ours to clean)
 
 
-@contextlib.contextmanager
-def _signals_blocked(*sigs: int) -> Iterator[None]:
-    """Block signals `sigs` in this thread for the block (delivered after it). Processes
-    and threads started meanwhile inherit the mask."""
-
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
-
-
 def _sigint_blocked() -> contextlib.AbstractContextManager:
     """Block SIGINT while workers are spawned: they start with it blocked, so a Ctrl-C
     cannot interrupt their start-up with a traceback before `_worker_init` ignores it. The
     parent gets a Ctrl-C of that moment right after."""
 
-    return _signals_blocked(signal.SIGINT)
+    return signals_blocked(signal.SIGINT)
 
 
 # -- inside a batch worker process --

@@ -26,7 +26,7 @@ import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from linkfab.errors import OutputError, stage
+from linkfab.errors import OutputError, signals_blocked, stage
 
 REPORT = "report.json"
 
@@ -199,23 +199,6 @@ def locked(out: Path) -> Iterator[None]:
         os.close(fd)
 
 
-@contextlib.contextmanager
-def _signals_held() -> Iterator[None]:
-    """Hold SIGINT and SIGTERM (delivered after the block) in the main thread."""
-    import signal
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    held = {signal.SIGINT, signal.SIGTERM}
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
-
-
 class Staging:
     """A temporary folder beside `out`, renamed to `out` on success, removed on failure
     (also on Ctrl-C or SIGTERM); `check_replaceable` is applied again before the rename."""
@@ -243,7 +226,7 @@ class Staging:
             self.out.parent.mkdir(parents=True, exist_ok=True)
             if self.out.exists():
                 old = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.old-", dir=self.out.parent))
-                with _signals_held():  # the two renames happen both or not at all
+                with signals_blocked():  # the two renames happen both or not at all
                     os.rename(self.out, old / "x")
                     os.rename(self.tmp, self.out)
                 shutil.rmtree(old, ignore_errors=True)
