@@ -31,7 +31,8 @@ from linkfab.errors import (
 )
 from linkfab.kinematics.cycle import check_cycle
 from linkfab.kinematics.motion import Motion, simulate
-from linkfab.layering.assign import Clearance, Conflict, Layering, assign_layers
+from linkfab.layering.assign import assign_layers
+from linkfab.layering.result import Clearance, Conflict, Layering
 from linkfab.model.design import Component, Fabrication, Linkage, MotionSettings, Motor, load, loads
 from linkfab.model.machine import Machine, Module, load_machine
 from linkfab.model.plan import Plan, Step, plan

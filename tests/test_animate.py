@@ -153,7 +153,7 @@ def test_html_is_self_contained_and_holds_every_frame(tmp_path):
     assert data["frames"][k]["down"] == [1]
     assert {p["name"] for p in data["parts"]} == set(lk.components)
     lay = linkfab.assign_layers(lk)
-    assert all(p["colour"] == A._hex(A.LAYER_COLOURS[lay.layer[p["name"]]])
+    assert all(p["colour"] == A.hex_colour(A.LAYER_COLOURS[lay.layer[p["name"]]])
                for p in data["parts"])
     assert out.stat().st_size < 400_000
 

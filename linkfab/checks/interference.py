@@ -32,16 +32,23 @@ certified lower bound over the tested poses, and every collision (pair, sample, 
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from linkfab.checks.pairs import (  # noqa: F401  (public)
+    VOLUME_TOL,
+    PairContext,
+    check_pair,
+    displacement_bound,
+    revolution_envelope,
+    summarise,
+)
+from linkfab.checks.report import Collision, InterferenceReport, PairResult  # noqa: F401  (public)
 from linkfab.errors import DesignError, LayeringError, LinkfabError
 from linkfab.fabrication.meshes import (  # noqa: F401  (re-exported for callers of the check)
     ANGULAR_TOLERANCE,
@@ -56,11 +63,9 @@ from linkfab.layering.assign import Layering, assign_layers, pinned_layering
 from linkfab.model.design import Linkage, load
 from linkfab.model.geometry import component_frames, polygon_distance
 
-VOLUME_TOL = 1e-6  # mm³: intersection volumes above this are collisions
 CONTACT = 1e-3  # mm: gaps below this are contacts (collisions without volume)
 SEARCH = 1.0  # mm: exact gaps are reported up to this; farther pairs get a lower bound
 RESOLUTION = 0.01  # mm: reported minimum clearances are within this of the true minimum
-ENVELOPE_SEGMENTS = 128
 
 
 # -- poses -----------------------------------------------------------------------------------
@@ -134,215 +139,6 @@ def _critical_samples(layering: Layering | None) -> list[int]:
     """The sample of least 2D clearance found by the layering (`Layering.min_clearance`)."""
     mc = None if layering is None else layering.min_clearance
     return [] if mc is None else [int(mc.sample)]
-
-
-# -- report ------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Collision:
-    """Two parts that overlap (or touch) at one sample.
-
-    Attributes:
-        a, b: part names.
-        sample: the motion sample index.
-        angle: the motor angle φ of that sample, degrees.
-        volume: intersection volume, mm³ (0 for a contact).
-        gap: the gap, mm (0 when they overlap).
-        kind: "overlap" (volume > VOLUME_TOL) or "contact" (gap < contact).
-    """
-
-    a: str
-    b: str
-    sample: int
-    angle: float
-    volume: float
-    gap: float
-    kind: str
-
-    def __str__(self) -> str:
-        return self.text()
-
-    def text(self) -> str:
-        what = (f"overlap {self.volume:.4g} mm³" if self.kind == "overlap"
-                else f"contact (gap {self.gap:.4g} mm)")
-        return f"'{self.a}' and '{self.b}' at sample {self.sample} (φ = {self.angle:.1f}°): {what}"
-
-    def to_dict(self) -> dict:
-        return {"a": self.a, "b": self.b, "sample": self.sample, "angle": round(self.angle, 6),
-                "volume": round(self.volume, 6), "gap": round(self.gap, 6), "kind": self.kind}
-
-
-@dataclass(frozen=True)
-class PairResult:
-    """One tested pair over the cycle.
-
-    Attributes:
-        a, b: part names (in part order).
-        relation: "hole" (a pin, shaft or spacer in a hole of the other part at its
-            joint: must show the clearance) or "free".
-        clearance: the smallest gap found, mm (0 when they collide); when `exact` is
-            False no pose came within `search` and this is the box lower bound.
-        sample: the sample of `clearance`.
-        exact: whether `clearance` was measured by manifold3d (min_gap / volume).
-        bound: certified lower bound of the gap over every tested pose, mm.
-        collisions: number of colliding samples.
-        exact_tests: number of manifold3d tests made for this pair.
-        method: how the poses were covered: "boxes" (apart at every pose by the broad
-            phase), "static" (the relative pose never changes: one test), "envelope"
-            (revolution envelope), "poses" (exact tests with displacement bounds).
-    """
-
-    a: str
-    b: str
-    relation: str
-    clearance: float
-    sample: int
-    exact: bool
-    bound: float
-    collisions: int
-    exact_tests: int
-    method: str
-
-    def to_dict(self) -> dict:
-        return {"a": self.a, "b": self.b, "relation": self.relation,
-                "clearance": round(self.clearance, 6), "sample": self.sample,
-                "exact": self.exact, "bound": round(self.bound, 6),
-                "collisions": self.collisions, "exact_tests": self.exact_tests,
-                "method": self.method}
-
-
-@dataclass(frozen=True, eq=False)
-class InterferenceReport:
-    """The result of `check_interference`.
-
-    Attributes:
-        design: the design's name.
-        source: its file.
-        parts: part names, in part order.
-        samples: the tested motion samples, shape (m,).
-        angles: their motor angles φ, degrees, shape (m,).
-        pairs: every tested pair, in part order.
-        attached: pairs fastened together and not tested (a motor shaft in its crank's
-            D-hole; a pin's hardware and the parts at its joint), as (a, b).
-        collisions: every colliding (pair, sample), by sample then pair.
-        pair_poses: tested pairs × poses.
-        exact_tests: manifold3d tests made (the rest were covered by bounds).
-        seconds: wall time of the check (meshing included).
-        mesh_seconds: of which meshing.
-        prepare_seconds: time to simulate, layer and make the parts first (when given
-            a Linkage; ~0 for a BuildResult).
-        settings: tolerances used (angular_tolerance, tolerance, search, resolution,
-            contact, volume_tol, jobs).
-        repaired: parts whose tessellation trimesh repaired.
-        note: how the parts were obtained when it is not the plain pipeline (e.g. the
-            pinned stack checked although the layering refused it), else "".
-    """
-
-    design: str
-    source: str
-    parts: tuple[str, ...]
-    samples: np.ndarray
-    angles: np.ndarray
-    pairs: tuple[PairResult, ...]
-    attached: tuple[tuple[str, str], ...]
-    collisions: tuple[Collision, ...]
-    pair_poses: int
-    exact_tests: int
-    seconds: float
-    mesh_seconds: float
-    prepare_seconds: float = 0.0
-    settings: dict = field(default_factory=dict)
-    repaired: tuple[str, ...] = ()
-    note: str = ""
-
-    @property
-    def ok(self) -> bool:
-        """True when no two parts collide at any tested pose."""
-        return not self.collisions
-
-    @property
-    def first(self) -> Collision | None:
-        """The first collision (smallest sample, then part order), or None."""
-        return self.collisions[0] if self.collisions else None
-
-    @property
-    def rate(self) -> float:
-        """Pairs × poses tested per second."""
-        return self.pair_poses / self.seconds if self.seconds > 0 else math.inf
-
-    def pair(self, a: str, b: str) -> PairResult:
-        """The result of pair {a, b} (KeyError if it was not tested)."""
-        for p in self.pairs:
-            if {p.a, p.b} == {a, b}:
-                return p
-        raise KeyError((a, b))
-
-    def tightest(self, k: int = 5) -> list[PairResult]:
-        """The k pairs of least clearance."""
-        return sorted(self.pairs, key=lambda p: (p.clearance, p.a, p.b))[:k]
-
-    def summary(self) -> str:
-        """A few lines for the terminal."""
-        m = len(self.samples)
-        lines = [(
-            f"{self.design}: {len(self.parts)} parts, {len(self.pairs)} pairs x {m} poses = "
-            f"{self.pair_poses} pair-poses in {self.seconds:.2f} s "
-            f"({self.rate:,.0f} pair-poses/s; {self.exact_tests} exact manifold3d tests, "
-            f"meshing {self.mesh_seconds:.2f} s)"
-        )]
-        if self.collisions:
-            pairs = {(c.a, c.b) for c in self.collisions}
-            lines.append(f"COLLISION: {self.collisions[0].text()}")
-            lines.append(f"  {len(self.collisions)} colliding pair-poses in {len(pairs)} pairs:")
-            for a, b in sorted(pairs, key=lambda ab: self.parts.index(ab[0]))[:10]:
-                cs = [c for c in self.collisions if (c.a, c.b) == (a, b)]
-                worst = max(cs, key=lambda c: c.volume)
-                what = (f"largest overlap {worst.volume:.4g} mm³ at sample {worst.sample}"
-                        if worst.volume > 0 else "in contact")
-                lines.append(f"    {a} / {b}: {len(cs)} samples, first {cs[0].sample}, {what}")
-        else:
-            lines.append("no collisions")
-        free = [p for p in self.pairs if p.relation == "free"]
-        if free:
-            p = min(free, key=lambda p: p.clearance)
-            sign = "" if p.exact else ">= "
-            lines.append(f"least clearance of parts not joined at a pin: {p.a} / {p.b}: "
-                         f"{sign}{p.clearance:.4f} mm at sample {p.sample}")
-        lines.append("least clearances:")
-        for p in self.tightest(5):
-            rel = " (in hole)" if p.relation == "hole" else ""
-            sign = "" if p.exact else ">= "
-            lines.append(f"    {p.a} / {p.b}{rel}: {sign}{p.clearance:.4f} mm at sample "
-                         f"{p.sample} (bound {p.bound:.4f})")
-        return "\n".join(lines)
-
-    def to_dict(self) -> dict:
-        """JSON-ready dict (what `linkfab check --json` writes and report.json embeds)."""
-        return {
-            "checked": True,
-            "ok": self.ok,
-            "design": self.design,
-            "source": self.source,
-            "parts": list(self.parts),
-            "samples": [int(s) for s in self.samples],
-            "poses": len(self.samples),
-            "pairs_tested": len(self.pairs),
-            "pair_poses": self.pair_poses,
-            "exact_tests": self.exact_tests,
-            "seconds": round(self.seconds, 4),
-            "mesh_seconds": round(self.mesh_seconds, 4),
-            "prepare_seconds": round(self.prepare_seconds, 4),
-            "pair_poses_per_second": round(self.rate, 1),
-            "settings": dict(self.settings),
-            "repaired": list(self.repaired),
-            "note": self.note,
-            "attached": [list(ab) for ab in self.attached],
-            "min_clearance": (None if not self.pairs else
-                              self.tightest(1)[0].to_dict()),
-            "collisions": [c.to_dict() for c in self.collisions],
-            "pairs": [p.to_dict() for p in self.pairs],
-        }
 
 
 # -- the check ---------------------------------------------------------------------------------
@@ -467,17 +263,17 @@ def check_interference(
     pairs, relation, attached = _pairs(linkage, meshes)
     bound = broad_phase(meshes, T, pairs, search)  # (m, K)
 
-    ctx = _Context(meshes, T, float(search), float(resolution), float(contact))
+    ctx = PairContext(meshes, T, float(search), float(resolution), float(contact))
     work = [(pairs[k], bound[:, k]) for k in range(len(pairs))]
     if jobs > 1 and len(work) > 1:
         with ThreadPoolExecutor(max_workers=int(jobs)) as pool:
-            outcomes = list(pool.map(lambda w: _check_pair(ctx, *w), work))
+            outcomes = list(pool.map(lambda w: check_pair(ctx, *w), work))
     else:
-        outcomes = [_check_pair(ctx, *w) for w in work]
+        outcomes = [check_pair(ctx, *w) for w in work]
 
     pair_results, collisions = [], []
     for (a, b), rel, r in zip(pairs, relation, outcomes):
-        pr, cols = _summarise(names[a], names[b], rel, r, samples, angles, ctx)
+        pr, cols = summarise(names[a], names[b], rel, r, samples, angles, ctx)
         pair_results.append(pr)
         collisions += cols
     rank = {nm: i for i, nm in enumerate(names)}
@@ -658,234 +454,3 @@ def _world_boxes(meshes: Sequence[PartMesh], T: np.ndarray) -> tuple[np.ndarray,
     return lo, hi
 
 
-# -- one pair ------------------------------------------------------------------------------------
-
-
-@dataclass
-class _Context:
-    meshes: Sequence[PartMesh]
-    T: np.ndarray  # (m, P, 3, 4)
-    search: float
-    resolution: float
-    contact: float
-    envelopes: dict = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        # the planar motions as complex numbers: x -> rot·x + shift (z never changes)
-        self.rot = self.T[..., 0, 0] + 1j * self.T[..., 1, 0]  # (m, P)
-        self.shift = self.T[..., 0, 3] + 1j * self.T[..., 1, 3]
-
-
-@dataclass
-class _PairOutcome:
-    gap: np.ndarray  # (m,) exact gap where tested, NaN elsewhere
-    volume: np.ndarray  # (m,) intersection volume where tested, NaN elsewhere
-    bound: np.ndarray  # (m,) certified lower bound of the gap
-    tests: int
-    method: str
-
-
-def _relative(ctx: _Context, a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
-    """Planar pose of part b in the frame of part a (A⁻¹ B) at every pose, as complex
-    (rot, shift), each shape (m,)."""
-    inv = np.conj(ctx.rot[:, a])
-    return inv * ctx.rot[:, b], inv * (ctx.shift[:, b] - ctx.shift[:, a])
-
-
-def _matrix(rot: complex, shift: complex) -> np.ndarray:
-    """The 3x4 matrix [R | t] of a planar rigid motion."""
-    c, s = rot.real, rot.imag
-    return np.array([[c, -s, 0.0, shift.real], [s, c, 0.0, shift.imag], [0.0, 0.0, 1.0, 0.0]])
-
-
-def displacement_bound(rot: np.ndarray, shift: np.ndarray, mesh: PartMesh, i: int) -> np.ndarray:
-    """Upper bound of how far any point of `mesh` moves between relative pose i and every
-    relative pose, shape (m,): the displacement (Δrot)·x + Δshift is affine, so over
-    conv(core) it is largest at a core vertex, and the disc adds radius·|Δrot|."""
-    core = mesh.core[:, 0] + 1j * mesh.core[:, 1]  # (4,)
-    drot, dshift = rot - rot[i], shift - shift[i]
-    d = np.abs(drot[:, None] * core[None, :] + dshift[:, None]).max(axis=1)
-    return d + mesh.radius * np.abs(drot)
-
-
-def _check_pair(ctx: _Context, ab: tuple[int, int], box: np.ndarray) -> _PairOutcome:
-    """Cover every pose of one pair by an exact test or an exact bound (see module doc)."""
-    a, b = ab
-    A, B = ctx.meshes[a], ctx.meshes[b]
-    m = len(box)
-    gap = np.full(m, np.nan)
-    vol = np.full(m, np.nan)
-    bound = box.copy()
-    tests = 0
-    if np.min(box) >= ctx.search:
-        return _PairOutcome(gap, vol, bound, 0, "boxes")
-
-    rb, sb = _relative(ctx, a, b)  # b in a's frame
-    ra, sa = _relative(ctx, b, a)  # a in b's frame
-
-    def displacement(i: int) -> np.ndarray:
-        return np.minimum(displacement_bound(rb, sb, B, i), displacement_bound(ra, sa, A, i))
-
-    moving_b = len(B.triangles) <= len(A.triangles)  # let the smaller mesh move
-
-    def exact(i: int) -> tuple[float, float]:
-        nonlocal tests
-        if moving_b:
-            fixed, moved = A.manifold, B.manifold.transform(_matrix(rb[i], sb[i]))
-        else:
-            fixed, moved = B.manifold, A.manifold.transform(_matrix(ra[i], sa[i]))
-        v = 0.0
-        if box[i] <= ctx.contact:
-            tests += 1
-            v = float((fixed ^ moved).volume())
-            if v > VOLUME_TOL:
-                return 0.0, v
-        tests += 1
-        reach = 2.0 * ctx.search  # measure beyond `search` so one test clears neighbours
-        s = min(reach, max(2.0 * float(bound[i]), float(bound[i]) + 0.25, 10 * ctx.contact))
-        while True:
-            g = float(fixed.min_gap(moved, s))
-            if g < s - 1e-12 or s >= reach:
-                return g, v
-            tests += 1
-            s = min(reach, 4.0 * s)
-
-    scale = 1.0 + float(np.max(np.abs(sb)))
-    if np.max(np.abs(rb - rb[0])) <= 1e-12 and np.max(np.abs(sb - sb[0])) <= 1e-12 * scale:
-        g, v = exact(0)  # the relative pose never changes: one test covers all
-        gap[:] = g
-        vol[:] = v
-        return _PairOutcome(gap, vol, np.full(m, g), tests, "static")
-
-    method = "poses"
-    if np.sum(box <= ctx.contact) > 2:
-        env = _envelope_bound(ctx, a, b, rb, sb)
-        if env is not None:
-            tests += 2
-            if env > ctx.contact:
-                bound = np.maximum(bound, env)
-                method = "envelope"
-
-    done = np.zeros(m, dtype=bool)
-    best = math.inf
-    while True:
-        cand = np.flatnonzero(~done)
-        if not len(cand):
-            break
-        i = int(cand[np.argmin(bound[cand])])
-        L = float(bound[i])
-        if L >= ctx.search:
-            break
-        if L > ctx.contact and L >= best - ctx.resolution:
-            break
-        g, v = exact(i)
-        done[i] = True
-        gap[i], vol[i] = g, v
-        best = min(best, g)
-        if g > ctx.contact:
-            bound = np.maximum(bound, g - displacement(i))
-        bound[done] = gap[done]
-    return _PairOutcome(gap, vol, bound, tests, method)
-
-
-def _envelope_bound(ctx: _Context, a: int, b: int, rot: np.ndarray,
-                    shift: np.ndarray) -> float | None:
-    """If b turns about a fixed vertical axis in a's frame (relative motion rot, shift),
-    the exact gap between one part and the revolution envelope of the other about that
-    axis: a lower bound of their gap at every pose (0 if they touch or overlap). None if
-    the motion is not such a turn."""
-    q = _fixed_axis(rot, shift)
-    if q is None:
-        return None
-    A, B = ctx.meshes[a], ctx.meshes[b]
-    ra = np.max(np.linalg.norm(A.hull[:, :2] - q, axis=1))
-    rb = np.max(np.linalg.norm(B.hull[:, :2] - q, axis=1))
-    turn, other = (b, A) if rb <= ra else (a, B)
-    key = (turn, round(float(q[0]), 9), round(float(q[1]), 9))
-    if key not in ctx.envelopes:
-        ctx.envelopes[key] = revolution_envelope(ctx.meshes[turn], q)
-    env = ctx.envelopes[key]
-    if env is None:
-        return None
-    if float((other.manifold ^ env).volume()) > VOLUME_TOL:
-        return 0.0
-    return float(other.manifold.min_gap(env, ctx.search))
-
-
-def _fixed_axis(rot: np.ndarray, shift: np.ndarray, tol: float = 1e-7) -> np.ndarray | None:
-    """The point q (2,) with rot_i·q + shift_i = q at every pose, if the relative motion
-    (complex rot, shift, shape (m,)) turns about one fixed vertical axis; else None."""
-    w = 1.0 - rot
-    k = int(np.argmax(np.abs(w)))
-    if abs(w[k]) < 1e-6:
-        return None
-    q = shift[k] / w[k]
-    if np.max(np.abs(w * q - shift)) > tol * (1.0 + abs(q)):
-        return None
-    return np.array([q.real, q.imag])
-
-
-def revolution_envelope(mesh: PartMesh, q: np.ndarray,
-                        segments: int = ENVELOPE_SEGMENTS) -> Any | None:
-    """A solid that contains the part turned by any angle about the vertical axis at q.
-
-    Between consecutive vertex heights z_k < z_k+1, every point of the part lies on or
-    inside a boundary triangle spanning that height, within the largest vertex distance
-    ρ_k of those triangles from the axis (distance to an axis is convex, so its maximum
-    over a triangle is at a vertex). The envelope stacks discs of radius ρ_k, as
-    polygons circumscribing the circles.
-
-    Args:
-        mesh: the part.
-        q: the axis point (x, y), shape (2,).
-        segments: polygon sides of the envelope's discs.
-    Returns:
-        A manifold3d.Manifold, or None if the part has height levels with no triangle.
-    """
-    import manifold3d as m3
-
-    V, F = mesh.vertices, mesh.triangles
-    z = V[:, 2]
-    rho = np.linalg.norm(V[:, :2] - np.asarray(q, float), axis=1)
-    tz = z[F]
-    tlo, thi, trho = tz.min(axis=1), tz.max(axis=1), rho[F].max(axis=1)
-    eps = 1e-9 * (1.0 + float(np.max(np.abs(z))))
-    levels = np.unique(np.round(z / eps) * eps)
-    if len(levels) < 2:
-        return None
-    zl, zh = levels[:-1], levels[1:]
-    cover = (tlo[None, :] <= zh[:, None] + eps) & (thi[None, :] >= zl[:, None] - eps)
-    r = np.max(np.where(cover, trho[None, :], 0.0), axis=1)  # (L-1,)
-    if np.any(r <= 0):
-        return None
-    r = r / math.cos(math.pi / segments) + 1e-9
-    prof = [(0.0, float(levels[0]))]
-    for k in range(len(r)):
-        prof += [(float(r[k]), float(zl[k])), (float(r[k]), float(zh[k]))]
-    prof.append((0.0, float(levels[-1])))
-    cs = m3.CrossSection([np.array(prof, dtype=float)])
-    env = m3.Manifold.revolve(cs, segments)
-    return env.translate((float(q[0]), float(q[1]), 0.0))
-
-
-def _summarise(a: str, b: str, relation: str, r: _PairOutcome, samples: np.ndarray,
-               angles: np.ndarray, ctx: _Context) -> tuple[PairResult, list[Collision]]:
-    """The PairResult and the collisions of one pair's outcome."""
-    contact, search = ctx.contact, ctx.search
-    tested = ~np.isnan(r.gap)
-    cols = []
-    for i in np.flatnonzero(tested & ((r.volume > VOLUME_TOL) | (r.gap < contact))):
-        v = float(r.volume[i])
-        kind = "overlap" if v > VOLUME_TOL else "contact"
-        cols.append(Collision(a, b, int(samples[i]), float(angles[i]), v if v > VOLUME_TOL else 0.0,
-                              float(r.gap[i]), kind))
-    if np.any(tested):
-        g = np.where(tested, r.gap, np.inf)
-        i = int(np.argmin(g))
-        clearance, exact = float(g[i]), bool(g[i] < search)
-    else:
-        i = int(np.argmin(r.bound))
-        clearance, exact = float(r.bound[i]), False
-    pr = PairResult(a, b, relation, clearance, int(samples[i]), exact,
-                    float(np.min(r.bound)), len(cols), r.tests, r.method)
-    return pr, cols

@@ -1,47 +1,7 @@
 """Layers stage: a collision-free stack of flat parts over the whole motion cycle, with
 the fewest layers.
 
-Parts and their footprints (see `geometry`): every component (bar, plate, and each fixed
-component of the frame) is a rounded convex hull of its joints grown by bar_width/2. A
-pin (a joint shared by two or more components) joining parts on layers a < b passes
-through every layer a..b (with a spacer ring of bar_width on the layers none of its parts
-is on), and its bought hardware reaches `below` layers under a and `above` layers over b
-(the nut and the bolt head, see `hardware`; none for a motor shaft). Its footprint is the
-disc that holds all of that (`pin_keepout`).
-
-Rules of a valid stack:
-- two components that share a joint are on different layers;
-- two components whose footprints meet anywhere in the cycle are on different layers;
-- a component whose footprint meets the disc of pin p anywhere in the cycle (and does not
-  contain p) lies below or above every component joined by p, by more than the layers
-  p's hardware reaches on that side;
-- two pins whose discs meet anywhere in the cycle: their reaches (the span with the
-  hardware's layers) share no layer.
-
-A pin goes through the holes of the components it joins, so it is never tested against
-them; its disc lies inside each of their footprints (bar_width > hole diameter), so a
-part kept off those components on their layers is kept off the pin there too.
-
-Continuous motion. The cycle is checked between samples, not only at them (including the
-step from the last sample back to the first when the profile is a closed cycle). For a
-step from pose i to pose i+1 let ρ_c be the largest distance a point of part c moves:
-exactly the maximum over its hull vertices, since the displacement of a rigid body is
-affine in the point (see `geometry.max_displacement`); growth by a disc is rotation
-invariant, so ρ_c bounds the footprint too. If, during the step, every point stays
-within ρ_c of both its sampled positions (true for a rotation of less than 180° and for
-any straight move; checked at the middle of every step, and the step is refined where
-the check fails), then at any moment of the step the clearance of two parts is at least
-max(d_i, d_{i+1}) − ρ_a − ρ_b, where d is the sampled clearance. A pair counts as apart
-only when this bound is > 0 on every step; where it is not, the step is bisected (new
-poses simulated) up to `MAX_DEPTH` times, a pose found overlapping makes the pair a
-conflict, and a step still not proven apart makes it a conflict too. So "no collision"
-holds for the continuous motion, not only at the samples.
-
-Pairs whose boxes over the whole cycle, grown by the parts' largest ρ, stay apart pass
-every one of those per-step tests, so they are left out first (steps where a part fails
-the midpoint check are bisected for that part alone): in a long linkage most pairs never
-come near each other. The rest costs (pairs left × samples) pair-samples; more than
-`MAX_PAIR_SAMPLES` are refused before the work, naming the samples.
+The swept-clearance check, its parts, footprints and rules: `layering.clearance`.
 
 Assignment: whether any stack exists is decided first by an integer program over the
 order of the parts (scipy's HiGHS `milp`; splitting a layer, or spreading layers apart,
@@ -57,19 +17,23 @@ the stack instead; `Layering.optimal` and `Layering.span_optimal` say what was p
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
-from dataclasses import dataclass
 from types import MappingProxyType
 
 import numpy as np
 
-from linkfab.errors import DesignError, LayeringError, LockupError
+from linkfab.errors import DesignError, LayeringError
 from linkfab.kinematics.cycle import check_between
-from linkfab.kinematics.motion import Motion, closing_step, simulate
-from linkfab.layering.result import Clearance, Conflict, Layering
+from linkfab.kinematics.motion import Motion, simulate
+from linkfab.layering.clearance import (  # noqa: F401  (Sweep, pin_keepout, sweep: public here)
+    Sweep,
+    columns,
+    least_clearance,
+    pin_keepout,
+    sweep,
+)
+from linkfab.layering.result import Conflict, Layering
 from linkfab.layering.solve import (
-    TOOL_REACH,
     Problem,
     Solution,
     solve,
@@ -78,16 +42,6 @@ from linkfab.layering.solve import (
 )
 from linkfab.model import geometry as geo
 from linkfab.model.design import Linkage
-from linkfab.model.hardware import keepout_layers, keepout_radius
-
-MAX_DEPTH = 10  # bisections of a sampling step (1/1024 of it) before giving up on a pair
-MAX_PAIR_SAMPLES = 10_000_000
-"""The most pair-samples the sweep checks (pairs of parts that come near each other over
-the cycle × samples): about 2.6 µs and, at most, 100 bytes each; beyond it the layering
-is refused before the work (README "Limits")."""
-BLOCK = 1 << 20  # entries (sample × pair) each vectorised step of the sweep handles at once
-EXACT_BLOCK = 1 << 16  # edge pairs per exact-distance batch (a few kB of temporaries each)
-
 
 # -- the stage -------------------------------------------------------------------------
 
@@ -144,471 +98,6 @@ def _motion_arrays(lk: Linkage, motion: Motion | None) -> tuple[np.ndarray, np.n
     return phi, pos, motion.closing
 
 
-# -- parts and the swept-clearance check ---------------------------------------------------
-
-
-@dataclass(frozen=True, eq=False)
-class Sweep:
-    """Result of the continuous-motion check of every relevant pair of parts.
-
-    Parts are the C components (file order) followed by the pins (`linkage.pins` order),
-    a pin's footprint the disc of its hardware (bare pin for a motor shaft).
-    Pairs q: component–component pairs that do not share a joint, (pin, component)
-    pairs where the component does not contain the pin, and pin–pin pairs.
-
-    Attributes:
-        names: part names, shape (P,) (components, then pin joints).
-        ncomp: C.
-        hulls: padded hull joint indices per part, shape (P, Hmax); sizes (P,) the true H.
-        radius: footprint growth per part, shape (P,).
-        qa, qb: the pairs (part indices), shape (Q,); for pin pairs qa is a pin.
-        conflict: per pair, None (proven apart) or (kind, sample, angle, clearance).
-        bound: per pair, a lower bound of the clearance over the steps that needed
-            exact distances (inf if none did; -inf for conflicts), shape (Q,).
-        joint_pairs: component pairs sharing a joint: (i, j, joint name).
-        closed: whether the last-to-first step was checked; refined: extra poses.
-        rho: per step of the motion's sampling (step k: sample k to k+1, cyclic when
-            closed) and part, the largest displacement of the part, shape (K, P).
-        step_ok: whether the midpoint check holds for that step and part, shape (K, P).
-        cycle_gap: per pair, a lower bound of its clearance at every sample (the gap of
-            the two parts' boxes over the whole cycle), shape (Q,).
-        grow: per part, the largest ρ over the steps, shape (P,) (cycle_gap − grow_a −
-            grow_b bounds the continuous clearance when the midpoint check holds).
-    """
-
-    names: tuple[str, ...]
-    ncomp: int
-    hulls: np.ndarray
-    sizes: np.ndarray
-    radius: np.ndarray
-    qa: np.ndarray
-    qb: np.ndarray
-    conflict: tuple
-    bound: np.ndarray
-    joint_pairs: tuple[tuple[int, int, str], ...]
-    closed: bool
-    refined: int
-    rho: np.ndarray
-    step_ok: np.ndarray
-    cycle_gap: np.ndarray | None = None
-    grow: np.ndarray | None = None
-
-
-def pin_keepout(lk: Linkage) -> dict[str, tuple[float, tuple[int, int]]]:
-    """pin -> (radius of its disc, (below, above): layers beyond its span it reaches).
-    The disc holds the spacer rings it gets on empty layers of its span (bar_width/2)
-    and the pin's own fastener (nut, clip or flange below, head above); a motor shaft has
-    no hardware."""
-    shafts = {m.joint for m in lk.motors}
-    ring = geo.footprint_radius(lk)
-    fab = lk.fabrication
-    shaft = 0.5 * (lk.drive.shaft.diameter + fab.clearance)
-    out = {}
-    for p in lk.pins:
-        if p in shafts:
-            out[p] = (max(ring, geo.pin_radius(lk), shaft), (0, 0))
-        else:
-            f = lk.fastener(p)
-            out[p] = (max(ring, keepout_radius(fab, f)), keepout_layers(fab, f))
-    return out
-
-
-@dataclass(frozen=True)
-class _Column:
-    """A pin, or a tool, as the layering sees it: a disc at `joint` through the layers
-    of `members`, reaching `keep` layers (below, above) past them; a tool's path
-    (`tool`) runs down to the bottom of the stack."""
-
-    name: str
-    joint: str
-    members: tuple[str, ...]
-    radius: float
-    keep: tuple[int, int]
-    tool: bool = False
-
-
-def _columns(lk: Linkage) -> list[_Column]:
-    """The pins (joint order), then the tools (`tool:<name>`, file order)."""
-    keep = pin_keepout(lk)
-    out = [_Column(p, p, lk.components_of(p), keep[p][0], keep[p][1]) for p in lk.pins]
-    for t in lk.tools:
-        r = 0.5 * (t.diameter + lk.fabrication.clearance)
-        out.append(_Column(f"tool:{t.name}", t.joint, lk.components_of(t.joint), r,
-                           (TOOL_REACH, 0), True))
-    return out
-
-
-def _parts(lk: Linkage):
-    cols = _columns(lk)
-    hulls = [geo.hull_joints(lk, c) for c in lk.components]
-    hulls += [np.array([lk.joint_index(c.joint)]) for c in cols]
-    sizes = np.array([len(h) for h in hulls])
-    hmax = int(sizes.max())
-    pad = np.array([np.concatenate([h, np.repeat(h[-1:], hmax - len(h))]) for h in hulls])
-    C = len(lk.components)
-    radius = np.array([geo.footprint_radius(lk)] * C + [c.radius for c in cols])
-    names = tuple(lk.components) + tuple(c.name for c in cols)
-    return names, C, pad, sizes, radius
-
-
-def _pairs(lk: Linkage, C: int):
-    comps = list(lk.components.values())
-    qa, qb, joint_pairs = [], [], []
-    for i in range(C):
-        for j in range(i + 1, C):
-            shared = [x for x in comps[i].joints if x in comps[j].joints]
-            if shared:
-                joint_pairs.append((i, j, shared[0]))
-            else:
-                qa.append(i)
-                qb.append(j)
-    cols = _columns(lk)
-    for n, col in enumerate(cols):
-        for d in range(C):
-            if col.joint not in comps[d].joints:
-                qa.append(C + n)
-                qb.append(d)
-    for n in range(len(cols)):  # pin pairs: their hardware (or bare pins, tools) may meet
-        for m in range(n + 1, len(cols)):
-            qa.append(C + n)
-            qb.append(C + m)
-    return np.array(qa, int), np.array(qb, int), tuple(joint_pairs)
-
-
-def _distance(pos, s, a, b, hulls, sizes, radius) -> np.ndarray:
-    """Signed clearance of pairs (a[m], b[m]) in poses pos[s[m]], shape (M,), computed
-    per group of equal hull sizes (no padding cost)."""
-    out = np.empty(len(s))
-    if not len(s):
-        return out
-    key = sizes[a] * (int(sizes.max()) + 1) + sizes[b]
-    for kv in np.unique(key):
-        mm = np.nonzero(key == kv)[0]
-        ha, hb = int(sizes[a[mm[0]]]), int(sizes[b[mm[0]]])
-        step = max(1, EXACT_BLOCK // (ha * hb))  # the edge-pair temporaries stay small
-        for c in range(0, len(mm), step):
-            m = mm[c:c + step]
-            A = pos[s[m, None], hulls[a[m], :ha]]
-            B = pos[s[m, None], hulls[b[m], :hb]]
-            out[m] = geo.footprint_distance(A, 0.0, B, 0.0) - radius[a[m]] - radius[b[m]]
-    return out
-
-
-def sweep(linkage: Linkage, phi: np.ndarray, positions: np.ndarray,
-          closing: float | None | str = "auto") -> Sweep:
-    """Check every relevant pair of parts over the continuous motion (module docstring).
-
-    Args:
-        linkage: the design.
-        phi: motor profile of the samples, radians, shape (n,).
-        positions: the poses, shape (n, J, 2) (`Motion.positions` of one design).
-        closing: the step of φ from the last sample back to the first (`Motion.closing`),
-            None for an open profile; "auto": as `simulate` finds it for the design's
-            own profile kind.
-    Returns:
-        The Sweep (conflicts and clearance bounds per pair).
-    Raises:
-        LockupError: the linkage locks up between two samples.
-    """
-    lk = linkage
-    names, C, hulls, sizes, radius = _parts(lk)
-    qa, qb, joint_pairs = _pairs(lk, C)
-    Q, n = len(qa), len(phi)
-    pos = np.asarray(positions, float)
-    if isinstance(closing, str):
-        closing = closing_step(lk, phi, uniform=lk.motion.angles is None)
-    wrap = closing
-    closed = wrap is not None
-    K = n if closed else max(n - 1, 0)
-    i0 = np.arange(K)
-    i1 = (i0 + 1) % n
-    ph0, ph1 = phi[i0], phi[i1].copy()
-    if closed:
-        ph1[-1] = phi[-1] + wrap
-    tol = 1e-9 * (1.0 + float(np.abs(pos).max()))
-    ra, rb = radius[qa], radius[qb]
-
-    npart = len(names)
-    per = max(1, BLOCK // (npart * hulls.shape[1]))  # poses per block of hull arrays
-
-    def level(ph0, ph1, P0, P1, origin):
-        """Midpoint poses, per-part step displacement ρ (S, P) and midpoint check."""
-        mid = 0.5 * (ph0 + ph1)
-        Pm = _simulate_between(lk, mid, origin, phi)
-        S = len(mid)
-        rho, aok = np.empty((S, npart)), np.empty((S, npart), bool)
-        for a in range(0, S, per):
-            w = slice(a, a + per)
-            V0, V1, Vm = P0[w][:, hulls], P1[w][:, hulls], Pm[w][:, hulls]
-            r = rho[w] = geo.max_displacement(V0, V1)
-            aok[w] = (geo.max_displacement(V0, Vm) <= r + tol) & (
-                geo.max_displacement(V1, Vm) <= r + tol
-            )
-        return mid, Pm, rho, aok
-
-    conflict_all: list = [None] * Q
-    bound_all = np.full(Q, np.inf)
-    refined = K
-
-    bb = np.empty((n, npart, 4))  # the cores' boxes at every sample
-    for a in range(0, n, per):
-        bb[a:a + per] = geo.bounding_boxes(pos[a:a + per][:, hulls])
-    cyc = np.concatenate([bb[..., :2].min(axis=0), bb[..., 2:].max(axis=0)], axis=-1)
-    cycle_gap = geo.box_gap(cyc[qa], cyc[qb]) - ra - rb  # (Q,): at every sample
-    _check_work(lk, n, int(np.count_nonzero(cycle_gap <= 0)), at_least=True)  # before work
-    if K:
-        mid, Pm, rho, aok = level(ph0, ph1, pos[i0], pos[i1], i0)
-    # Whole cycle: where the midpoint check holds, every point of a part stays within ρ
-    # of its sampled positions, so a pair whose boxes over the cycle, grown by the
-    # largest ρ, stay apart is apart over the continuous motion. The per-step tests below
-    # would prove it step by step (the same bounds), so such pairs are left out. Steps
-    # where a part fails the midpoint check (a rocker turning back) are bisected for that
-    # part, as the pairs would be, and the poses added join its box.
-    grow, steady, plain, ext = np.zeros(npart), np.ones(npart, bool), np.ones(npart, bool), cyc
-    if K:
-        grow = np.where(aok, rho, 0.0).max(axis=0)
-        plain = aok.all(axis=0)
-        grow, steady, ext, extra = _refine_parts(level, ph0, ph1, pos[i0], pos[i1], i0, mid,
-                                                 Pm, aok, grow, hulls, cyc)
-        refined += extra
-    reach = geo.box_gap(ext[qa], ext[qb]) - ra - rb - grow[qa] - grow[qb]
-    apart = steady[qa] & steady[qb] & (reach > 0)
-    live = np.nonzero(~apart)[0]
-    _check_work(lk, n, len(live))
-    # pairs left out are proven apart; their bound over the continuous motion is
-    # `reach`, or none is needed (inf) when no step of theirs was bisected, as before
-    out = np.nonzero(apart & ~(plain[qa] & plain[qb]))[0]
-    bound_all[out] = reach[out]
-    qa_all, qb_all = qa, qb
-    qa, qb, ra, rb = qa[live], qb[live], ra[live], rb[live]
-    Q = len(live)
-    conflict: list = [None] * Q
-    bound = np.full(Q, np.inf)
-
-    def record(q, kind, sample, angle, clr):
-        for qq, ss, aa, cc in zip(q.tolist(), sample.tolist(), angle.tolist(), clr.tolist()):
-            old = conflict[qq]
-            if old is None or (ss, kind != "overlap") < (old[1], old[0] != "overlap"):
-                conflict[qq] = (kind, int(ss), float(aa), float(cc))
-            bound[qq] = -np.inf
-
-    def done(refined, rho0, aok0):
-        for j, q in enumerate(live.tolist()):
-            conflict_all[q] = conflict[j]
-        bound_all[live] = bound
-        return Sweep(names, C, hulls, sizes, radius, qa_all, qb_all, tuple(conflict_all),
-                     bound_all, joint_pairs, closed, refined, rho0, aok0, cycle_gap, grow)
-
-    # broad phase: boxes of the cores at every sample, in blocks of samples
-    rows = max(1, BLOCK // max(Q, 1))
-    D = np.empty((n, Q))  # lower bounds of the clearance, then exact where needed
-    for a in range(0, n, rows):
-        b = bb[a:a + rows]
-        D[a:a + rows] = geo.box_gap(b[:, qa], b[:, qb]) - ra - rb
-    E = D <= 0
-    if K:
-        unsafe = np.empty((K, Q), bool)
-        for a in range(0, K, rows):
-            w = slice(a, a + rows)
-            need = rho[w][:, qa] + rho[w][:, qb]
-            ok = aok[w][:, qa] & aok[w][:, qb]
-            unsafe[w] = ~(ok & (np.maximum(D[i0[w]], D[i1[w]]) > need))
-        E[i0] |= unsafe
-        E[i1] |= unsafe
-    for a in range(0, n, rows):  # exact clearances where the boxes do not decide
-        si, qi = np.nonzero(E[a:a + rows])
-        si += a
-        D[si, qi] = _distance(pos, si, qa[qi], qb[qi], hulls, sizes, radius)
-    over = E & (D <= 0)
-    del E
-    hit = np.nonzero(over.any(axis=0))[0]
-    if len(hit):
-        first = np.argmax(over[:, hit], axis=0)
-        record(hit, "overlap", first, phi[first], D[first, hit])
-    del over
-    if not K:
-        none = np.zeros((0, len(names)))
-        return done(0, none, none.astype(bool))
-    rho0, aok0 = rho, aok
-
-    dead = np.zeros(Q, bool)
-    dead[hit] = True
-    # the steps the boxes leave open, with exact clearances at both ends: most are proven
-    # here (the first pass of the loop below), in blocks of steps
-    ks, qs, d0s, d1s = [], [], [], []
-    for a in range(0, K, rows):
-        k, q = np.nonzero(unsafe[a:a + rows])
-        k += a
-        keep = ~dead[q]
-        k, q = k[keep], q[keep]
-        d0, d1 = D[i0[k], q], D[i1[k], q]
-        nd = rho[k, qa[q]] + rho[k, qb[q]]
-        best = np.maximum(d0, d1)
-        safe = aok[k, qa[q]] & aok[k, qb[q]] & (best > nd)
-        np.minimum.at(bound, q[safe], best[safe] - nd[safe])
-        u = ~safe
-        ks.append(k[u])
-        qs.append(q[u])
-        d0s.append(d0[u])
-        d1s.append(d1[u])
-    del unsafe, D
-    k, q = np.concatenate(ks or [np.zeros(0, int)]), np.concatenate(qs or [np.zeros(0, int)])
-    d0, d1 = np.concatenate(d0s or [np.zeros(0)]), np.concatenate(d1s or [np.zeros(0)])
-    origin = i0
-    P0, P1 = pos[i0], pos[i1]
-    for depth in range(MAX_DEPTH + 1):
-        if not len(k):
-            break
-        nd = rho[k, qa[q]] + rho[k, qb[q]]
-        okq = aok[k, qa[q]] & aok[k, qb[q]]
-        best = np.maximum(d0, d1)
-        safe = okq & (best > nd)
-        np.minimum.at(bound, q[safe], best[safe] - nd[safe])
-        u = ~safe
-        k, q, d0, d1, nd, best = k[u], q[u], d0[u], d1[u], nd[u], best[u]
-        if not len(k):
-            break
-        dm = _distance(Pm, k, qa[q], qb[q], hulls, sizes, radius)
-        ov = dm <= 0
-        if ov.any():
-            record(q[ov], "overlap", origin[k[ov]], mid[k[ov]], dm[ov])
-            dead[q[ov]] = True
-            u = ~dead[q]
-            k, q, d0, d1, dm, nd, best = k[u], q[u], d0[u], d1[u], dm[u], nd[u], best[u]
-        if not len(k):
-            break
-        if depth == MAX_DEPTH:
-            record(q, "sweep", origin[k], ph0[k], best - nd)
-            break
-        # bisect the steps still open: children (ph0, mid) and (mid, ph1)
-        uk, inv = np.unique(k, return_inverse=True)
-        U = len(uk)
-        ph0, ph1 = np.concatenate([ph0[uk], mid[uk]]), np.concatenate([mid[uk], ph1[uk]])
-        P0, P1 = np.concatenate([P0[uk], Pm[uk]]), np.concatenate([Pm[uk], P1[uk]])
-        origin = np.concatenate([origin[uk], origin[uk]])
-        mid, Pm, rho, aok = level(ph0, ph1, P0, P1, origin)
-        refined += 2 * U
-        k = np.concatenate([inv, inv + U])
-        q = np.concatenate([q, q])
-        d0, d1 = np.concatenate([d0, dm]), np.concatenate([dm, d1])
-    return done(refined, rho0, aok0)
-
-
-def _refine_parts(level, ph0, ph1, P0, P1, origin, mid, Pm, aok, grow, hulls, cyc):
-    """Bisect, part by part, the steps that fail the midpoint check, up to MAX_DEPTH
-    times. Returns (grow, steady, boxes, poses): per part the largest ρ over the steps
-    and sub-steps that pass, whether every step passes at some depth, and its box over
-    the cycle with the poses added (shape (P, 4)); the number of poses simulated."""
-    steps = np.nonzero(~aok.all(axis=1))[0]
-    steady = np.ones(aok.shape[1], bool)
-    poses = 0
-    if not len(steps):
-        return grow, steady, cyc, poses
-    lo, hi = cyc[:, :2].copy(), cyc[:, 2:].copy()
-    a0, a1, Q0, Q1, org = ph0[steps], ph1[steps], P0[steps], P1[steps], origin[steps]
-    m, Qm, fail = mid[steps], Pm[steps], ~aok[steps]
-    for depth in range(MAX_DEPTH + 1):
-        V = Qm[:, hulls]  # the midpoints join the boxes of the parts that fail there
-        f = fail[:, :, None]
-        lo = np.minimum(lo, np.where(f, V.min(axis=2), np.inf).min(axis=0))
-        hi = np.maximum(hi, np.where(f, V.max(axis=2), -np.inf).max(axis=0))
-        if depth == MAX_DEPTH:
-            break
-        a0, a1 = np.concatenate([a0, m]), np.concatenate([m, a1])
-        Q0, Q1 = np.concatenate([Q0, Qm]), np.concatenate([Qm, Q1])
-        org, parent = np.concatenate([org, org]), np.concatenate([fail, fail])
-        m, Qm, r, ok = level(a0, a1, Q0, Q1, org)
-        poses += len(m)
-        grow = np.maximum(grow, np.where(parent & ok, r, 0.0).max(axis=0))
-        fail = parent & ~ok
-        keep = fail.any(axis=1)
-        if not keep.any():
-            break
-        a0, a1, Q0, Q1, org, m, Qm, fail = (x[keep] for x in (a0, a1, Q0, Q1, org, m, Qm,
-                                                                fail))
-    if fail.any():  # still failing at the finest bisection
-        steady = ~fail.any(axis=0)
-    return grow, steady, np.concatenate([lo, hi], axis=1), poses
-
-
-def _check_work(lk: Linkage, n: int, pairs: int, at_least: bool = False) -> None:
-    """Refuse a sweep of more than MAX_PAIR_SAMPLES pair-samples, before the work."""
-    if n * pairs > MAX_PAIR_SAMPLES:
-        most = max(1, MAX_PAIR_SAMPLES // max(pairs, 1))
-        raise DesignError(
-            f"{lk.source}: {n} samples are too many for the layering of this design: it "
-            f"checks {'at least ' if at_least else ''}{pairs} pairs of parts that come "
-            "near each other at every sample "
-            f"({n * pairs / 1e6:.1f} million pair-samples, at most "
-            f"{MAX_PAIR_SAMPLES / 1e6:g} million are allowed): use at most {most} samples"
-            f"{' (fewer if more pairs come near)' if at_least else ''} ([motion] samples, or "
-            "--samples)"
-        )
-
-
-def _simulate_between(lk: Linkage, angles: np.ndarray, origin: np.ndarray, phi) -> np.ndarray:
-    try:
-        return simulate(lk, angles=angles, strict=True).positions
-    except LockupError as e:
-        i = int(origin[e.sample])
-        j = (i + 1) % len(phi)
-        raise LockupError(
-            f"{lk.source}: the motion cycle locks up between samples {i} and {j} "
-            f"(motor angle {math.degrees(e.angle):.4f}°): joint '{e.joint}' cannot be "
-            f"placed, the triangle inequality fails",
-            sample=i,
-            angle=e.angle,
-            joint=e.joint,
-        ) from None
-
-
-def _least_clearance(pos, phi, sw: Sweep, qs: np.ndarray) -> tuple[Clearance, float]:
-    """The least sampled clearance over pairs `qs` (first sample, then pair, on ties)
-    and a lower bound of it over the continuous motion: exact per step where the step
-    test holds, else the bound found by refining that step (in sw.bound).
-
-    Pairs are measured in the order of their cycle-box bounds, in blocks, and the rest
-    are skipped once their bounds exceed both results found (they cannot lower them): a
-    long linkage has many same-layer pairs that never come near each other."""
-    n, C, K = len(phi), sw.ncomp, len(sw.rho)
-    a_all, b_all = sw.qa[qs], sw.qb[qs]
-    if sw.cycle_gap is None:
-        lo_s = np.full(len(qs), -np.inf)
-        lo_c = lo_s
-    else:
-        lo_s = sw.cycle_gap[qs]
-        lo_c = lo_s - (sw.grow[a_all] + sw.grow[b_all] if K else 0.0)
-    order = np.argsort(lo_c, kind="stable")
-    tail_s = np.minimum.accumulate(lo_s[order][::-1])[::-1]  # least lo_s from j on
-    cbound = float(np.min(sw.bound[qs]))
-    best: tuple | None = None  # (value, sample, position in qs)
-    step = max(1, BLOCK // max(n, 1))
-    i0 = np.arange(K)
-    i1 = (i0 + 1) % n
-    for j in range(0, len(qs), step):
-        if best is not None and lo_c[order[j]] > cbound and tail_s[j] > best[0]:
-            break
-        cols = np.sort(order[j:j + step])
-        a, b = a_all[cols], b_all[cols]
-        s = np.repeat(np.arange(n), len(cols))
-        d = _distance(pos, s, np.tile(a, n), np.tile(b, n), sw.hulls, sw.sizes, sw.radius)
-        m = int(np.argmin(d))
-        cand = (float(d[m]), m // len(cols), int(cols[m % len(cols)]))
-        if best is None or cand < best:
-            best = cand
-        d = d.reshape(n, len(cols))
-        if K:
-            val = np.maximum(d[i0], d[i1]) - sw.rho[:, a] - sw.rho[:, b]
-            ok = sw.step_ok[:, a] & sw.step_ok[:, b] & (val > 0)
-            cbound = min(cbound, float(np.min(np.where(ok, val, np.inf))))
-        cbound = min(cbound, float(d.min()))
-    value, smp, pq = best
-    q = int(qs[pq])
-    clear = Clearance(sw.names[sw.qa[q]], sw.names[sw.qb[q]], int(smp), float(phi[smp]),
-                      value, bool(sw.qa[q] >= C))
-    return clear, cbound
-
-
 # -- the combinatorial problem (built from the sweep; solved in layers_solve) ------------
 
 def problem(lk: Linkage, sw: Sweep) -> Problem:
@@ -637,7 +126,7 @@ def problem(lk: Linkage, sw: Sweep) -> Problem:
     order = sorted(range(len(edges)), key=lambda e: edges[e])
     edges = [edges[e] for e in order]
     why = [why[e] for e in order]
-    cols = _columns(lk)
+    cols = columns(lk)
     pins = tuple(c.name for c in cols)
     members = tuple(np.array([comps.index(m) for m in c.members]) for c in cols)
     pinned = {i: c.layer for i, c in enumerate(lk.components.values()) if c.layer is not None}
@@ -688,7 +177,7 @@ def _layering(lk, pos, phi, sw: Sweep, prob: Problem, sol: Solution,
     min_clear, cbound = None, None
     qs = np.nonzero(same)[0]
     if len(qs):
-        min_clear, cbound = _least_clearance(pos, phi, sw, qs)
+        min_clear, cbound = least_clearance(pos, phi, sw, qs)
     edges_c = tuple(prob.edge_why)
     blocks_c = tuple(sorted(prob.block_why, key=lambda w: (w.a, prob.comps.index(w.b))))
     return Layering(
