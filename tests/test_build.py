@@ -31,6 +31,8 @@ from linkfab.errors import (
 )
 from linkfab.kinematics.motion import simulate
 
+pytestmark = pytest.mark.xdist_group("test_build")  # its module fixtures are built once
+
 ROOT = Path(__file__).resolve().parents[1]
 FIX = Path(__file__).parent / "fixtures"
 JANSEN = ROOT / "designs" / "jansen-leg.toml"
@@ -434,11 +436,10 @@ def test_build_many_refuses_duplicate_stems(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-def test_cli_batch_in_parallel(tmp_path, capsys):
+def test_cli_batch_names_the_failed_design(tmp_path, capsys):
+    # (in this process: tests/test_dask.py and README's example run batches on workers)
     out = tmp_path / "many"
-    rc = main(
-        ["build", str(FOURBAR), str(LOCKUP), str(FDM), "-o", str(out), "--jobs", "2", "--no-check"]
-    )
+    rc = main(["build", str(FOURBAR), str(LOCKUP), str(FDM), "-o", str(out), "--no-check"])
     assert rc == 1
     text = capsys.readouterr().out
     assert "build-lockup.toml" in text and "failed" in text and "2 of 3 designs built" in text

@@ -20,6 +20,8 @@ from linkfab.cli.main import main
 from linkfab.fabrication import coupon as C
 from linkfab.pipeline import outdir
 
+pytestmark = pytest.mark.xdist_group("test_coupon")  # its module fixtures are built once
+
 PIN, KERF, T = 3.0, 0.15, 3.0
 CLEARANCES = [round(-0.1 + 0.05 * k, 6) for k in range(13)]  # the default -0.1:0.5:0.05
 SHAFTS = [0.0, 0.1, 0.2, 0.3]  # the default 0:0.3:0.1

@@ -12,13 +12,14 @@ import pytest
 
 import linkfab
 from linkfab.cli.main import main
-from linkfab.present.motion import trace_stats
+from linkfab.kinematics.summary import trace_stats
 
 ROOT = Path(__file__).resolve().parents[1]
 DESIGNS = ROOT / "designs"
 FIX = ROOT / "tests" / "fixtures"
 
 
+@pytest.mark.xdist_group("bundled-layering")  # one worker computes the layerings once
 def test_the_strandbeest_count_is_proven_for_its_bolt_directions(bundled_layering):
     """The one bundled design whose bolt directions are too many to try: every report
     says so in the same words (`Layering.proof`; report.json embeds `to_dict()`, the

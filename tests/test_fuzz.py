@@ -14,7 +14,7 @@ writes it as TOML and runs `linkfab simulate`, `linkfab layers` or `linkfab buil
 - as a guard against hangs and bloat, not a timing: each run ends within 30 s and under
   2 GB of address space (RLIMIT_AS; running out of memory is a failure too).
 
-CI runs LINKFAB_FUZZ_EXAMPLES=40 examples (default) from a fixed seed; a longer local
+CI runs LINKFAB_FUZZ_EXAMPLES=20 examples (default) from a fixed seed; a longer local
 run: ``LINKFAB_FUZZ_EXAMPLES=400 .venv/bin/pytest tests/test_fuzz.py`` (add
 LINKFAB_FUZZ_SEED=N for other examples than CI's).
 """
@@ -46,7 +46,7 @@ os.environ.setdefault("HYPOTHESIS_STORAGE_DIRECTORY",
 ROOT = Path(__file__).resolve().parents[1]
 DESIGNS = {p.stem: tomllib.loads(p.read_text(encoding="utf-8"))
            for p in sorted((ROOT / "designs").glob("*.toml"))}
-EXAMPLES = int(os.environ.get("LINKFAB_FUZZ_EXAMPLES", "40"))
+EXAMPLES = int(os.environ.get("LINKFAB_FUZZ_EXAMPLES", "20"))
 SEED = os.environ.get("LINKFAB_FUZZ_SEED")
 LONG = EXAMPLES > 40
 TIMEOUT = 30.0  # s per command

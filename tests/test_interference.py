@@ -139,6 +139,7 @@ def _brute(build, samples):
 # -- every bundled design -----------------------------------------------------------------------
 
 
+@pytest.mark.xdist_group("bundled-layering")  # one worker computes the layerings once
 @pytest.mark.parametrize("path", DESIGNS, ids=[p.stem for p in DESIGNS])
 def test_bundled_design_passes(path, bundled_layering):
     lk, motion, lay = bundled_layering(path)  # every bundled design must layer and pass
@@ -148,13 +149,16 @@ def test_bundled_design_passes(path, bundled_layering):
     fab = lk.fabrication
     radial = (fab.hole_diameter - fab.pin_diameter) / 2
     holes = {(p.a, p.b): p for p in rep.pairs if p.relation == "hole"}
+    attached = {frozenset(p) for p in rep.attached}
     # every pin is tested in every hole it passes through (a motor shaft and its crank
-    # are fastened, not tested)
+    # are fastened, not tested; so are a printed pin and the part it is fused to)
     for j in lk.pins:
         motor = any(m.joint == j for m in lk.motors)
         pin = f"{'shaft' if motor else 'pin'}-{j}"
         for c in lk.components_of(j):
             if any(m.joint == j and m.drives == c for m in lk.motors):
+                continue
+            if frozenset((c, pin)) in attached:
                 continue
             assert (c, pin) in holes, (c, pin)
     for (a, b), p in holes.items():

@@ -18,6 +18,8 @@ from linkfab.fabrication import export as X
 from linkfab.fabrication import parts as P
 from linkfab.layering.assign import pinned_layering
 
+pytestmark = pytest.mark.xdist_group("test_labels")  # its module fixtures are built once
+
 ROOT = Path(__file__).resolve().parent.parent
 SHEET = (300.0, 200.0)
 

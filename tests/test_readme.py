@@ -7,8 +7,6 @@ from __future__ import annotations
 import json
 import re
 import shlex
-import shutil
-import subprocess
 import sys
 from pathlib import Path
 
@@ -31,15 +29,6 @@ def test_readme_has_an_example_of_every_command():
     assert cmds >= {"simulate", "animate", "layers", "check", "build", "edit", "coupon", "sweep", "synthesize"}
 
 
-@pytest.fixture(scope="module")
-def repo(tmp_path_factory):
-    d = tmp_path_factory.mktemp("readme")
-    shutil.copytree(ROOT / "designs", d / "designs")
-    shutil.copytree(ROOT / "tests" / "fixtures", d / "tests" / "fixtures")
-    (d / "out").mkdir()
-    return d
-
-
 # what each example's text promises, beyond its exit code and files
 PROMISES = {
     "simulate": lambda out, files: "cycle: complete" in out and "stride 58.75 mm" in out,
@@ -50,14 +39,14 @@ PROMISES = {
 
 
 @pytest.mark.parametrize("line", examples())
-def test_readme_example(repo, line):
+def test_readme_example(readme_repo, linkfab_cli, line):
     code = 0
     if "#" in line:
         line, comment = line.split("#", 1)
         code = int(re.search(r"exit (\d+)", comment).group(1))
     args = shlex.split(line)
-    r = subprocess.run([LINKFAB, *args[1:]], cwd=repo, capture_output=True, text=True,
-                       timeout=300)
+    repo = readme_repo
+    r = linkfab_cli(line.strip())  # run once per test run: tests of its outputs share it
     assert r.returncode == code, r.stderr
     assert "Traceback" not in r.stderr
     named = [args[i + 1] for i, a in enumerate(args[:-1])

@@ -22,6 +22,8 @@ from linkfab.cli.main import main
 from linkfab.model.geometry import convex_hull
 from linkfab.present import assembly3d, report_html, stack
 
+pytestmark = pytest.mark.xdist_group("test_report_html")  # its module fixtures are built once
+
 ROOT = Path(__file__).resolve().parents[1]
 JANSEN = ROOT / "designs" / "jansen-leg.toml"
 FIX = ROOT / "tests" / "fixtures"
@@ -138,7 +140,7 @@ def test_clearance_per_pose_matches_the_check(jansen):
         if pr.relation != "free" or pr.method == "static" or not pr.exact:
             continue
         a, b = index[pr.a], index[pr.b]
-        g = assembly3d._prism_gap(plan[a], z[a], plan[b], z[b], poses[:, a], poses[:, b])
+        g = assembly3d.prism_gap(plan[a], z[a], plan[b], z[b], poses[:, a], poses[:, b])
         assert g[pr.sample] == pytest.approx(pr.clearance, abs=1e-6), (pr.a, pr.b)
         assert np.all(cl.least <= g + 1e-12) and np.all(cl.free <= g + 1e-12)
         tested += 1

@@ -5,7 +5,8 @@ bounding core that the broad phase and the certificates use."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections import OrderedDict
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,10 @@ from linkfab.model.geometry import convex_hull, point_segment_distance
 # (0.0045 mm for a hole of r = 1.6), well below the pin clearances linkfab designs use.
 ANGULAR_TOLERANCE = 0.15
 LINEAR_TOLERANCE = 0.01
+CACHE_SIZE = 4096
+"""Meshes kept per process: the 3D check, the report's 3D view and the 3MF writer mesh the
+same solids of one build, which is tessellated once (a solid is immutable once made)."""
+_CACHE: OrderedDict = OrderedDict()  # (id(solid), tolerances) -> (solid, PartMesh)
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,6 +82,13 @@ def mesh_part(
 
     name = str(getattr(part, "name", "?"))
     solid = getattr(part, "solid", part)
+    labels = dict(name=name, kind=str(getattr(part, "kind", "part")),
+                  component=getattr(part, "component", None), joint=getattr(part, "joint", None))
+    key = (id(solid), angular_tolerance, tolerance)
+    hit = _CACHE.get(key)
+    if hit is not None and hit[0] is solid:  # the entry holds the solid: its id is not reused
+        _CACHE.move_to_end(key)
+        return replace(hit[1], **labels)
     if isinstance(solid, m3.Manifold):
         mf, repaired = solid, False
     else:
@@ -91,11 +103,8 @@ def mesh_part(
         raise InterferenceError(f"part '{name}': its mesh encloses no volume")
     hull = _hull(V)
     core, radius = bounding_core(hull[:, :2])
-    return PartMesh(
-        name=name,
-        kind=str(getattr(part, "kind", "part")),
-        component=getattr(part, "component", None),
-        joint=getattr(part, "joint", None),
+    out = PartMesh(
+        **labels,
         manifold=mf,
         vertices=V,
         triangles=F,
@@ -105,6 +114,11 @@ def mesh_part(
         radius=radius,
         repaired=repaired,
     )
+    if hasattr(solid, "wrapped"):  # build123d shapes only: files and trimeshes may change
+        _CACHE[key] = (solid, out)
+        while len(_CACHE) > CACHE_SIZE:
+            _CACHE.popitem(last=False)
+    return out
 
 
 def _triangles(solid: Any, name: str, ang: float, lin: float) -> tuple[np.ndarray, np.ndarray]:

@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 import zipfile
 from collections.abc import Iterable, Mapping
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 from xml.sax.saxutils import escape, quoteattr
@@ -27,7 +26,7 @@ import numpy as np
 
 from linkfab import __version__
 from linkfab.errors import LinkfabError, stage
-from linkfab.fabrication.export import SHEET_GAP, Sheet, flat_solid
+from linkfab.fabrication.export import SHEET_GAP, Sheet
 from linkfab.fabrication.meshes import mesh_part
 from linkfab.fabrication.parts import Part
 
@@ -134,8 +133,9 @@ def part_meshes(parts: Iterable[Part]) -> dict[str, Any]:
     out = {}
     for p in parts:
         with stage("write", f"3MF mesh of part '{p.name}'"):
-            pm = mesh_part(replace(p, solid=flat_solid(p)))
-            out[p.name] = trimesh.Trimesh(pm.vertices, pm.triangles, process=False)
+            pm = mesh_part(p)  # as the 3D check meshed it (once per build), laid flat
+            out[p.name] = trimesh.Trimesh(pm.vertices - [0.0, 0.0, p.z[0]], pm.triangles,
+                                          process=False)
     return out
 
 

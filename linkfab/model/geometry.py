@@ -218,14 +218,9 @@ def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.nd
     Returns:
         Distances, shape S.
     """
-    ab = b - a
-    ap = p - a
-    den = np.einsum("...i,...i->...", ab, ab)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        t = np.einsum("...i,...i->...", ap, ab) / den
-    t = np.clip(np.where(den > 0, t, 0.0), 0.0, 1.0)
-    d = ap - t[..., None] * ab
-    return np.sqrt(np.einsum("...i,...i->...", d, d))
+    p, a, b = (np.asarray(v, float) for v in (p, a, b))
+    return _to_edge(p[..., 0] - a[..., 0], p[..., 1] - a[..., 1], b[..., 0] - a[..., 0],
+                    b[..., 1] - a[..., 1])
 
 
 def segment_distance(
@@ -262,8 +257,10 @@ def _inside(poly: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 def polygon_distance(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
     """Distance between convex polygons (0 where they intersect or one contains the
-    other), vectorised: the minimum over edge pairs of the segment distance, plus a
-    containment test.
+    other), vectorised: two disjoint polygons are closest between a vertex of one and an
+    edge of the other, so the distance is the least vertex–edge distance both ways;
+    they meet where an edge of one crosses an edge of the other, or one contains the
+    other (each vertex–edge and edge–edge test once, over (Hp, Hq) matrices).
 
     Args:
         P: vertices of a convex polygon in order (either orientation), shape
@@ -275,16 +272,29 @@ def polygon_distance(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
     """
     P = np.asarray(P, float)
     Q = np.asarray(Q, float)
-    P, Q = np.broadcast_arrays(P[..., :, None, :], Q[..., None, :, :])
-    P, Q = P[..., :, 0, :], Q[..., 0, :, :]
-    p0, p1 = P, np.roll(P, -1, axis=-2)
-    q0, q1 = Q, np.roll(Q, -1, axis=-2)
-    d = segment_distance(
-        p0[..., :, None, :], p1[..., :, None, :], q0[..., None, :, :], q1[..., None, :, :]
-    )
-    d = np.min(d, axis=(-2, -1))
+    px, py = P[..., :, None, 0], P[..., :, None, 1]  # S + (Hp, 1)
+    qx, qy = Q[..., None, :, 0], Q[..., None, :, 1]  # S + (1, Hq)
+    ex, ey = np.roll(px, -1, axis=-2) - px, np.roll(py, -1, axis=-2) - py  # P's edges
+    fx, fy = np.roll(qx, -1, axis=-1) - qx, np.roll(qy, -1, axis=-1) - qy  # Q's edges
+    dx, dy = qx - px, qy - py  # Q_j − P_i, S + (Hp, Hq)
+    d = np.minimum(_to_edge(-dx, -dy, fx, fy).min(axis=(-2, -1)),  # P_i to Q's edge j
+                   _to_edge(dx, dy, ex, ey).min(axis=(-2, -1)))  # Q_j to P's edge i
+    c1 = ex * dy - ey * dx  # side of Q_j from P's edge i
+    c3 = fx * dy - fy * dx  # −(side of P_i from Q's edge j)
+    c2, c4 = np.roll(c1, -1, axis=-1), np.roll(c3, -1, axis=-2)  # Q_j+1, P_i+1
+    crossing = np.any((c1 * c2 < 0) & (c3 * c4 < 0), axis=(-2, -1))
     inside = _inside(P, Q[..., 0, :]) | _inside(Q, P[..., 0, :])
-    return np.where(inside, 0.0, d)
+    return np.where(crossing | inside, 0.0, d)
+
+
+def _to_edge(vx, vy, ex, ey):
+    """Distance from a point at offset v from an edge's start to the edge e (arrays that
+    broadcast; e = 0 is a point)."""
+    den = ex * ex + ey * ey
+    t = vx * ex + vy * ey
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.where(den > 0, np.clip(t / den, 0.0, 1.0), 0.0)
+    return np.hypot(vx - t * ex, vy - t * ey)
 
 
 def footprint_distance(P: np.ndarray, rp: float, Q: np.ndarray, rq: float) -> np.ndarray:

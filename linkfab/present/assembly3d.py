@@ -144,7 +144,7 @@ def clearance(report: Any, parts: Sequence[Any], part_meshes: Sequence[Any],
         if pr.bound >= least.max() and pr.bound >= free.max():
             break  # neither this pair nor any later one is the least at any pose
         a, b = index[pr.a], index[pr.b]
-        take(k, _prism_gap(plan[a], zr[a], plan[b], zr[b], poses[:, a], poses[:, b]),
+        take(k, prism_gap(plan[a], zr[a], plan[b], zr[b], poses[:, a], poses[:, b]),
              pr.relation)
     return Clearance(pairs, least, which, free, free_which)
 
@@ -156,7 +156,7 @@ def _placed(poly: np.ndarray, pose: np.ndarray) -> np.ndarray:
     return np.stack([c * x - s * y + tx, s * x + c * y + ty], axis=-1)
 
 
-def _prism_gap(pa: np.ndarray, za: tuple[float, float], pb: np.ndarray,
+def prism_gap(pa: np.ndarray, za: tuple[float, float], pb: np.ndarray,
                zb: tuple[float, float], A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """Gap of two convex prisms (plan polygon, z range) at each of m poses, shape (m,)."""
     dz = max(0.0, zb[0] - za[1], za[0] - zb[1])
