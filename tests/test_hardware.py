@@ -94,10 +94,17 @@ def test_each_kind_has_its_real_dimensions_and_bom(kind, d, above, below, radius
 def test_printed_pins_are_printed_not_bought():
     f = fab(process="fdm", clearance=0.6, fastener="printed")
     kit = hardware.fastener(f)
-    assert not kit.bought and kit.below == 0.0 and kit.above == pytest.approx(1.2)
+    # fused to its lowest part (nothing below); its 1.2 mm cap a 0.5 mm layer gap above
+    assert not kit.bought and kit.below == 0.0 and kit.above == pytest.approx(0.5 + 1.2)
+    assert kit.head.height == pytest.approx(1.2) and kit.head.diameter == pytest.approx(6.0)
+    assert hardware.keepout_layers(f, kit) == (0, 1)
     assert kit.bom(10.0)[1] == ()  # nothing to buy
     with pytest.raises(hardware.FastenerError, match='needs process = "fdm"'):
         hardware.fastener(fab(fastener="printed"))
+    with pytest.raises(hardware.FastenerError, match="needs a layer_gap of at least 0.3 mm"):
+        hardware.fastener(dataclasses.replace(f, layer_gap=0.2))
+    with pytest.raises(hardware.FastenerError, match="holds in a hole of at most 5 mm"):
+        hardware.fastener(dataclasses.replace(f, clearance=2.4))
 
 
 @pytest.mark.parametrize("kind,d,words", [
@@ -148,6 +155,22 @@ def test_chicago_screws_on_the_jansen_leg():
         ends = {p.name: p for p in ps.fasteners() if p.joint == pin.joint}
         assert ends[f"head-{pin.joint}"].diameter == 10.0
         assert ends[f"head-{pin.joint}"].length == pytest.approx(1.5)
+
+
+@pytest.mark.parametrize("d,gap", [(4.0, 1.5), (5.0, 1.8), (6.0, 2.3)])
+def test_chicago_screws_bring_a_gap_that_holds_their_heads(d, gap):
+    """Without a layer_gap of its own, a design fastened with Chicago screws gets the gap
+    that holds their heads (head + 0.3 mm), so it needs fewer layers than bolts by
+    default: the Jansen leg 4, not 5; a layer_gap in the file wins."""
+    lk = jansen(f'fastener = "chicago"\npin_diameter = {d}\nbar_width = 10.0')
+    assert lk.fabrication.layer_gap == pytest.approx(gap)
+    assert lk.fabrication.layer_gap >= lk.fastener("B").above  # the head fits
+    lay = linkfab.assign_layers(lk)
+    assert lay.count == 4 and lay.optimal and set(lay.keepout.values()) == {(0, 0)}
+    own = jansen(f'fastener = "chicago"\npin_diameter = {d}\nbar_width = 10.0\nlayer_gap = 0.5')
+    assert own.fabrication.layer_gap == 0.5 and linkfab.assign_layers(own).count == 5
+    per_pin = jansen("", '[pins.B]\nfastener = "locknut"')  # a pin's own kind: no new gap
+    assert per_pin.fabrication.layer_gap == 0.5
 
 
 def test_a_pin_can_have_its_own_kind():

@@ -80,10 +80,19 @@ HARDWARE = {
 }
 
 
+def _kit(fab):
+    """The hardware of every pin of a bundled design: the M3/M4 locknut kit, or a printed
+    pin's cap (a layer gap above its stack, nothing below)."""
+    if fab.fastener == "printed":
+        return {"radius": (fab.pin_diameter + 3.0) / 2, "above": fab.layer_gap + 1.2,
+                "below": 0.0}
+    return HARDWARE[fab.pin_diameter]
+
+
 def hardware_layers(fab):
     """(below, above): layers next to a stack that the hardware reaches into, from z."""
     pitch = fab.thickness + fab.layer_gap
-    hw = HARDWARE[fab.pin_diameter]
+    hw = _kit(fab)
     out = []
     for reach in (hw["below"], hw["above"]):
         k = 0
@@ -104,7 +113,7 @@ class Brute:
         self.idx = {c: [lk.joint_index(j) for j in lk.components[c].joints] for c in self.comps}
         self.R = lk.fabrication.bar_width / 2
         self.rp = (lk.fabrication.pin_diameter + lk.fabrication.clearance) / 2
-        self.hw = HARDWARE[lk.fabrication.pin_diameter]
+        self.hw = _kit(lk.fabrication)
         self.shafts = {m.joint for m in lk.motors}
         # the keep-out disc of a pin: its spacer rings (bar_width/2) and its hardware
         self.rh = max(self.R, self.hw["radius"] + lk.fabrication.clearance / 2)
@@ -310,6 +319,7 @@ def loaded(path):
 # -- bundled designs ----------------------------------------------------------------------
 
 
+@pytest.mark.xdist_group("bundled-layering")  # one worker computes the layerings once
 @pytest.mark.parametrize("path", DESIGNS, ids=[p.stem for p in DESIGNS])
 def test_bundled_design_is_confirmed_by_brute_force(path, bundled_layering):
     lk, m = loaded(path)
@@ -388,6 +398,7 @@ def check_refusal(lk, brute, err):
     assert not ok.any(), "the rules named can all hold"
 
 
+@pytest.mark.xdist_group("bundled-layering")  # one worker computes the layerings once
 def test_strandbeest_layers(bundled_layering):
     # three leg modules: with every bolt head up each needs 6 layers (one left free for
     # the nuts; a Jansen leg needs 5 with one bolt turned over, but the 18 bolts are too
@@ -770,6 +781,7 @@ def test_cli_layers_shows_the_hardware_room(capsys):
     assert "-1 +2 head down" in rows["A"]  # turned over: one layer fewer
 
 
+@pytest.mark.xdist_group("bundled-layering")  # one worker computes the layerings once
 def test_a_busy_machine_gets_the_same_stack(monkeypatch, bundled_layering):
     """The search's budgets are work, not seconds: with a clock that jumps 100 s at each
     reading (a machine that is busy elsewhere) the stacks are those of a quiet run."""

@@ -382,13 +382,25 @@ def _inputs(source: Linkage | str | Path | Pipeline, poses: Any, motion: Motion 
 
 def _pairs(linkage: Linkage, meshes: Sequence[PartMesh]):
     """Pairs to test (i < j), their relation, and the attached pairs left out."""
+    from linkfab.fabrication.parts import printed_pins
+
     drives = {(m.joint, m.drives) for m in linkage.motors}
     comps = {c.name: set(c.joints) for c in linkage.components.values()}
+    fused = {}  # print-in-place: printed pin -> the part it is fused to (the one at its
+    for jt in printed_pins(linkage):  # foot: the lowest, or the top one for a cap below)
+        pin = next((m for m in meshes if m.kind == "pin" and m.joint == jt), None)
+        cap = next((m for m in meshes if m.kind == "hardware" and m.joint == jt), None)
+        at = [] if pin is None else [m for m in meshes if m.kind != "hardware"
+                                     and m is not pin and _in_hole(pin, m, comps)]
+        if at:
+            up = cap is None or cap.hull[:, 2].min() >= pin.hull[:, 2].max() - 1e-6
+            fused[jt] = (min(at, key=lambda m: m.hull[:, 2].min()) if up else
+                         max(at, key=lambda m: m.hull[:, 2].max())).name
     pairs, relation, attached = [], [], []
     for i, a in enumerate(meshes):
         for j in range(i + 1, len(meshes)):
             b = meshes[j]
-            if _fastened(a, b, drives, comps) or _fastened(b, a, drives, comps):
+            if _fastened(a, b, drives, comps, fused) or _fastened(b, a, drives, comps, fused):
                 attached.append((i, j))
                 continue
             pairs.append((i, j))
@@ -397,9 +409,16 @@ def _pairs(linkage: Linkage, meshes: Sequence[PartMesh]):
     return pairs, relation, attached
 
 
-def _fastened(a: PartMesh, b: PartMesh, drives: set, comps: dict) -> bool:
+def _fastened(a: PartMesh, b: PartMesh, drives: set, comps: dict,
+              fused: dict | None = None) -> bool:
     """A motor shaft and the component it drives (D-shaft in a D-hole: they turn as one);
-    the hardware of a pin and the parts at its joint (the washers bear on them)."""
+    the hardware of a pin and the parts at its joint (the washers bear on them). A
+    printed pin (`fused`: joint -> part name) is one body with its cap and the part it
+    is fused to, and clear of every other part: the parts that turn on it, the top one
+    under its cap."""
+    if fused and a.joint in fused and a.component is None and a.kind in ("pin", "hardware"):
+        return b.name == fused[a.joint] or (b.joint == a.joint and b.component is None
+                                            and b.kind in ("pin", "hardware"))
     if a.kind == "hardware":
         return b.joint == a.joint or a.joint in comps.get(b.component, ())
     return a.kind == "shaft" and a.component is None and (a.joint, b.component) in drives

@@ -16,7 +16,7 @@ from linkfab.model.design import load
 from linkfab.model.machine import is_machine
 from linkfab.pipeline.batch import build_many, failure_details, summary_table
 from linkfab.pipeline.build import build
-from linkfab.pipeline.machine import build_machine
+from linkfab.pipeline.machine import build_machine, pivot_lines
 from linkfab.pipeline.outdir import check_stem
 from linkfab.pipeline.progress import timings_text
 from linkfab.pipeline.stages import CHECK_ERRORS, BuildOptions
@@ -93,6 +93,8 @@ def _build_machine(args: argparse.Namespace, kw: dict) -> int:
               f"{', mirrored pair' if st['mirror'] else ''}: {st['layers']} layers "
               f"(machine layers {st['machine_layers'][0]}–{st['machine_layers'][1]}, "
               f"{st['proof']})")
+    for line in pivot_lines(m["pivots"]):
+        print(line)
     rep = res.verified.interference
     if rep is None:
         check = "3D check skipped (--no-check)"
@@ -164,4 +166,5 @@ def _note_unused_options(args: argparse.Namespace) -> None:
 
 def _verified(res) -> str:
     """One line of what the build proved before writing (report.html says the same)."""
-    return verified_line(res.report["cycle"], res.layering, res.interference)
+    return verified_line(res.report["cycle"], res.layering, res.interference,
+                         res.report.get("print_in_place"))

@@ -127,6 +127,7 @@ def problem(lk: Linkage, sw: Sweep) -> Problem:
     edges = [edges[e] for e in order]
     why = [why[e] for e in order]
     cols = columns(lk)
+    shafts = {m.joint for m in lk.motors}
     pins = tuple(c.name for c in cols)
     members = tuple(np.array([comps.index(m) for m in c.members]) for c in cols)
     pinned = {i: c.layer for i, c in enumerate(lk.components.values()) if c.layer is not None}
@@ -143,6 +144,8 @@ def problem(lk: Linkage, sw: Sweep) -> Problem:
         np.array(pairs, int).reshape(-1, 2),
         tuple(pwhy),
         frozenset(i for i, c in enumerate(cols) if c.tool),
+        frozenset(i for i, c in enumerate(cols)  # printed pins keep their caps on top
+                  if not c.tool and c.name not in shafts and lk.fastener(c.name).kind == "printed"),
     )
 
 

@@ -37,6 +37,7 @@ meets lies above its part, in the order too."""
     pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), int))  # (PP, 2) pins
     pair_why: tuple = ()  # per pin pair: Conflict
     up: frozenset[int] = frozenset()  # tools: what their path meets lies above their part
+    upright: frozenset[int] = frozenset()  # pins never turned over (printed: cap on top)
 
 
 def pin_margin(prob: Problem, p: int) -> tuple[int, int]:

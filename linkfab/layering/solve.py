@@ -54,9 +54,12 @@ def turn_bolts(prob: Problem, sol: Solution) -> tuple[Problem, Solution, bool]:
     turning every bolt over mirrors the stack), for fewer layers than `sol`; then the
     least span for the best. Returns the problem with the directions chosen, its
     solution, and whether every direction was proven no better (all tried, each search
-    complete)."""
-    asym = [p for p, (b, a) in enumerate(prob.margin) if b != a and p not in prob.up]
-    turnable = asym if prob.pinned else asym[1:]
+    complete). Pins in `upright` (printed pins: a cap under the stack would print on
+    supports) keep their direction."""
+    asym = [p for p, (b, a) in enumerate(prob.margin)
+            if b != a and p not in prob.up and p not in prob.upright]
+    # with nothing pinned and every bolt free, turning all over mirrors the stack
+    turnable = asym if prob.pinned or prob.upright else asym[1:]
     if not turnable:
         return prob, sol, True
     if len(turnable) > TURN_PINS:

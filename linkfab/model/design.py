@@ -21,6 +21,7 @@ from linkfab.model.hardware import (
     KINDS,
     PRINTED_MIN_CLEARANCE,
     FastenerError,
+    chicago_gap,
     fastener,
     keepout_layers,
 )
@@ -567,6 +568,11 @@ def _fabrication(err: ErrorAt, f: Any) -> Fabrication:
             lo, hi = FAB_RANGES[k]
             if not lo <= values[k] <= hi:
                 err(f"[fabrication] {k} = {values[k]:g} is outside the range {lo:g}..{hi:g} mm")
+    if values.get("fastener") == "chicago" and "layer_gap" not in f:
+        # the heads sit in the gap between layers, not in the next layer (README)
+        gap = chicago_gap(values.get("pin_diameter", Fabrication.pin_diameter))
+        if gap is not None:
+            values["layer_gap"] = max(Fabrication.layer_gap, gap)
     fab = Fabrication(**values)
     for k in ("thickness", "bar_width", "pin_diameter"):
         if getattr(fab, k) <= 0:

@@ -30,6 +30,8 @@ KINDS = ("auto", "locknut", "low-profile", "chicago", "shoulder", "rivet", "rod-
 """The fastener kinds a design may name; "auto" picks one per pin diameter (`resolve`)."""
 
 PRINTED_MIN_CLEARANCE = 0.4  # mm (hole − pin, 0.2 a side): below it printed pins fuse
+PRINTED_MIN_GAP = 0.3  # mm: the layer gap of print-in-place, between stacked parts and
+# under a printed pin's cap (at least one 0.2 mm print layer, with room to sag)
 AXIAL_PLAY = 0.2  # mm a pivot's post, shoulder or rod is longer than the stack it carries
 
 
@@ -51,7 +53,8 @@ class Fastener:
         kind: one of KINDS but "auto".
         size: its size, e.g. "M3", "Ø5 post (M4)", "Ø3.175 rod".
         diameter: the diameter that bears in the holes (the design's pin diameter).
-        above, below: how far it reaches above and below the stack, at most.
+        above, below: how far it reaches above and below the stack, at most (a printed
+            pin's cap stands a layer gap off the stack: above = layer_gap + cap).
         radius: radius of the disc that holds all of it.
         designation: the standards it is made of, in words.
         bought: whether it is bought hardware (not printed with the parts).
@@ -104,6 +107,17 @@ _LOW = {
 }
 # post (barrel) d -> (screw thread, head diameter, head height of post flange and screw)
 _CHICAGO = {4.0: ("M3", 8.0, 1.2), 5.0: ("M4", 10.0, 1.5), 6.0: ("M5", 12.0, 2.0)}
+HEAD_GAP = 0.3  # mm: running clearance over a Chicago screw's head in the layer gap
+
+
+def chicago_gap(d: float) -> float | None:
+    """The layer gap that holds Chicago screw heads of post Ø d (head + HEAD_GAP): the
+    default gap of a design whose fastener is "chicago", so that a head never reaches
+    into the next layer (None: no post of that size; the fastener check refuses it)."""
+    row = _CHICAGO.get(round(float(d), 3))
+    return None if row is None else row[2] + HEAD_GAP
+
+
 CHICAGO_LENGTHS = (3, 4, 5, 6, 8, 10, 12, 15, 18, 20, 25, 30, 35, 40, 45, 50, 60, 70, 80,
                    90, 100)
 # shoulder d -> (thread, head dk, k, thread length l2, nut: DIN 985 m, e)
@@ -137,6 +151,7 @@ _ECLIP = (
 )
 CLIP_LAND = 0.6  # mm of rod beyond a clip's groove
 PRINTED_CAP = 1.2  # mm: the cap of a printed pin (3 layers of 0.4), its diameter d + 2·1.5
+PRINTED_CAP_RIM = 1.5  # mm: the cap's rim beyond the pin, a side
 
 BOLT_LENGTHS = (4, 5, 6, 8, 10, 12, 14, 16, 18, 20, 22, 25, 30, 35, 40, 45, 50, 55, 60,
                 65, 70, 75, 80, 90, 100, 110, 120, 130, 140, 150)  # ISO 4762 / ISO 7380
@@ -189,6 +204,14 @@ def fastener(fab: Fabrication, kind: str | None = None, d: float | None = None) 
     if k == "printed" and fab.process != "fdm":
         raise FastenerError('fastener "printed" needs process = "fdm" (pins printed with '
                             "the parts)")
+    if k == "printed" and fab.layer_gap < PRINTED_MIN_GAP - 1e-9:
+        raise FastenerError(f"a printed pin needs a layer_gap of at least {PRINTED_MIN_GAP:g} "
+                            f"mm (the print clearance between stacked parts and under its "
+                            f"cap), got {fab.layer_gap:g}: with less the parts print fused")
+    if k == "printed" and fab.clearance > PRINTED_CAP_RIM * 2 - 1.0 + 1e-9:
+        raise FastenerError(f"a printed pin's cap (Ø{d + 2 * PRINTED_CAP_RIM:g} mm) holds in "
+                            f"a hole of at most {d + 2 * PRINTED_CAP_RIM - 1.0:g} mm: a "
+                            f"clearance of {fab.clearance:g} mm lets it through")
     return make(fab, d)
 
 
@@ -306,13 +329,16 @@ def _rod_clip(fab: Fabrication, d: float) -> Fastener:
 
 
 def _printed(fab: Fabrication, d: float) -> Fastener:
-    cap = d + 3.0
+    """A captive pin printed in place: fused to the lowest part it joins (no foot below),
+    its cap one layer gap above the top part (the vertical print clearance)."""
+    cap = d + 2 * PRINTED_CAP_RIM
 
     def bom(f: Fastener, stack: float):
         return (f"printed pin Ø{d:g} mm with a Ø{cap:g} mm cap, printed in place "
                 f"(stack {stack:.1f} mm)", (), 0.0)
 
-    return Fastener("printed", f"Ø{d:g} printed", d, PRINTED_CAP, 0.0, 0.5 * cap,
+    return Fastener("printed", f"Ø{d:g} printed", d, fab.layer_gap + PRINTED_CAP, 0.0,
+                    0.5 * cap,
                     f"printed captive pin Ø{d:g} mm, cap Ø{cap:g} x {PRINTED_CAP:g} mm", False,
                     End("head", PRINTED_CAP, cap), End("nut", 0.0, d), bom)
 
@@ -322,6 +348,12 @@ _MAKERS = {"locknut": _locknut, "low-profile": _low_profile, "chicago": _chicago
            "printed": _printed}
 _TABLES = {"locknut": _BOLT, "low-profile": _LOW, "chicago": _CHICAGO,
            "shoulder": _SHOULDER, "rivet": _RIVET, "rod-clip": None, "printed": None}
+
+
+def sizes(kind: str) -> tuple[float, ...] | None:
+    """The pin diameters a fastener kind comes in (mm), or None: any diameter."""
+    table = _TABLES.get(kind)
+    return None if table is None else tuple(sorted(table))
 
 
 # -- what the layering and the parts need -----------------------------------------------

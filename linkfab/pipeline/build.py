@@ -13,7 +13,7 @@ from typing import Any
 
 from linkfab.checks.interference import InterferenceReport
 from linkfab.errors import LinkfabError, stage
-from linkfab.fabrication import export, threemf
+from linkfab.fabrication import export, print_in_place, threemf
 from linkfab.fabrication.export import Sheet
 from linkfab.fabrication.parts import PartSet
 from linkfab.kinematics.motion import Motion
@@ -126,6 +126,8 @@ def _write(res: BuildResult, timer: Timer) -> BuildResult:
 def _write_all(res: BuildResult, d: Path) -> dict:
     """Write every file of the build into folder `d`; returns the report (files hashed)."""
     lk, ps = res.linkage, res.parts
+    if print_in_place.printed(ps):
+        print_in_place.check_bed(ps, res.options.bed)
     (d / "parts").mkdir()
     (d / "pins").mkdir()
     part_files: dict[str, str] = {}
@@ -148,6 +150,11 @@ def _write_all(res: BuildResult, d: Path) -> dict:
         meshes[p.name] = trimesh.load(d / f"{part_files[p.name]}.stl", force="mesh")
     with stage("write", "parts.3mf"):
         threemf.write_3mf(threemf.in_a_row(meshes), d / "parts.3mf", title=lk.name)
+    pip = {}
+    if print_in_place.printed(ps):  # the bodies as they print: one object each, assembled
+        with stage("write", "print-in-place.3mf"):
+            pip = print_in_place.body_meshes(ps)
+            threemf.write_3mf(pip, d / "print-in-place.3mf", title=f"{lk.name}, in place")
     sheets_info = []
     if lk.fabrication.process == "laser":
         (d / "sheets").mkdir()
@@ -160,6 +167,10 @@ def _write_all(res: BuildResult, d: Path) -> dict:
             sheets_info.append(_sheet_info(sh, f"sheets/sheet-{sh.index}"))
     else:
         (d / "print").mkdir()
+        if pip:
+            with stage("write", "print/print-in-place.stl"):
+                trimesh.util.concatenate(list(pip.values())).export(
+                    str(d / "print" / "print-in-place.stl"))
         for sh in res.sheets:
             with stage("write", f"print/plate-{sh.index}.stl"):
                 export.write_plate_stl(sh, meshes, d / "print" / f"plate-{sh.index}.stl")
@@ -170,6 +181,8 @@ def _write_all(res: BuildResult, d: Path) -> dict:
             sheets_info.append(_sheet_info(sh, f"print/plate-{sh.index}.stl"))
     (d / "bom.csv").write_text(export.bom_csv(ps), encoding="utf-8")
     rep = report_dict(res.verified, part_files, sheets_info)
+    if pip:
+        rep["print_in_place"] = print_in_place.clearances(ps, res.interference)
     with stage("write", "report.html"):
         sc = report_html.build_scene(res)
         page = report_html.build_page(res, rep, d, sc)

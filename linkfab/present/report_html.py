@@ -46,12 +46,15 @@ MAX_FRAMES = 360
 # -- what was verified ------------------------------------------------------------------------
 
 
-def verified_line(cycle: dict, layering: Any, interference: Any) -> str:
+def verified_line(cycle: dict, layering: Any, interference: Any,
+                  printed: dict | None = None) -> str:
     """One line of what a build proved before writing (the words `linkfab build` prints).
 
     Args:
         cycle: report.json's "cycle". layering: the Layering. interference: the
             InterferenceReport, or None when the check was skipped (--no-check).
+        printed: report.json's "print_in_place" when pins are printed with the parts
+            (their caps are then no bought heads; the least clearances at them are said).
     """
     mm = cycle.get("min_margin")
     parts = ["cycle complete"]
@@ -66,8 +69,13 @@ def verified_line(cycle: dict, layering: Any, interference: Any) -> str:
         gap = (f", least clearance {tight[0].clearance:.3f} mm ({tight[0].a} / {tight[0].b})"
                if tight else "")
         hw = sum(1 for n in rep.parts if n.startswith(("head-", "nut-")))
-        what = f" ({len(rep.parts) - hw} parts and {hw} bolt heads and nuts)" if hw else ""
+        kit = "printed pin caps" if printed else "bolt heads and nuts"
+        what = f" ({len(rep.parts) - hw} parts and {hw} {kit})" if hw else ""
         parts.append(f"no collisions{what} over {len(rep.samples)} poses{gap}")
+        if printed and printed.get("radial") is not None:
+            parts.append(f"printed pins clear by {printed['radial']:.3f} mm radially and "
+                         f"{printed['vertical']:.3f} mm under their caps (nominal "
+                         f"{printed['nominal']['radial']:g} and {printed['nominal']['vertical']:g})")
     return "verified: " + "; ".join(parts)
 
 
@@ -122,7 +130,7 @@ def build_page(res: Any, report: dict, folder: Path, sc: animate.Scene) -> str:
     parts = list(ps) + list(ps.fasteners())
     part_meshes = assembly3d.meshes(parts)
     poses = assembly3d.transforms(lk, parts, np.asarray(m.positions)[samples])
-    verified = verified_line(report["cycle"], res.layering, rep)
+    verified = verified_line(report["cycle"], res.layering, rep, report.get("print_in_place"))
     data: dict[str, Any] = {
         "name": lk.name,
         "mode": "build",
