@@ -179,8 +179,12 @@ def test_dxf_outlines_holes_and_labels(fourbar, laser_sheet):
     assert all(e.dxf.layer == "HOLES" for e in circles)
     # every hole lies inside exactly one outline; count them per part
     per_part = [0] * len(polys)
+    # pin holes, and the motor mount's screw holes in the frame (each less the kerf)
+    radii = {round(h.diameter / 2 - kerf / 2, 9) for p in ps.flat for h in p.profile.holes
+             if h.flat is None}
+    assert round(lk.fabrication.hole_diameter / 2 - kerf / 2, 9) in radii
     for c in circles:
-        assert c.dxf.radius == pytest.approx(lk.fabrication.hole_diameter / 2 - kerf / 2, abs=1e-9)
+        assert round(c.dxf.radius, 9) in radii
         owners = [i for i, p in enumerate(polys) if inside(p, (c.dxf.center.x, c.dxf.center.y))]
         assert len(owners) == 1
         per_part[owners[0]] += 1
@@ -248,8 +252,11 @@ def test_svg_layers_and_shapes(fourbar, laser_sheet):
     circles = groups["HOLES"].findall("s:circle", ns)
     assert len(circles) == n_round
     assert len(groups["HOLES"].findall("s:path", ns)) == 1
-    r = lk.fabrication.hole_diameter / 2 - lk.fabrication.kerf / 2
-    assert all(float(c.get("r")) == pytest.approx(r, abs=1e-4) for c in circles)
+    want_r = sorted(h.diameter / 2 for pl in sheet.placements  # the cut: less the kerf
+                    for h in pl.cut.holes if h.flat is None)
+    assert round(lk.fabrication.hole_diameter / 2 - lk.fabrication.kerf / 2, 9) in {
+        round(r, 9) for r in want_r}
+    assert sorted(float(c.get("r")) for c in circles) == pytest.approx(want_r, abs=1e-4)
     # SVG y points down: a hole at design y sits at 200 - y
     cy = sorted(200 - float(c.get("cy")) for c in circles)
     want = sorted(h.center[1] for pl in sheet.placements for h in pl.cut.holes if h.flat is None)
@@ -375,8 +382,8 @@ def test_bom_lists_every_part_and_the_hardware(fourbar):
     _, ps = fourbar
     rows = list(csv.DictReader(io.StringIO(X.bom_csv(ps))))
     assert tuple(rows[0]) == X.BOM_COLUMNS
-    part_rows = [r for r in rows if r["kind"] != "hardware"]
-    assert [r["part"] for r in part_rows] == list(ps.names)
+    part_rows = [r for r in rows if r["description"] != "purchased"]
+    assert [r["part"] for r in part_rows] == list(ps.names)  # the motor and its screws too
     for r in part_rows:
         p = ps[r["part"]]
         assert int(r["quantity"]) == p.quantity and r["kind"] == p.kind

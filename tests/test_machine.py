@@ -8,23 +8,29 @@ from __future__ import annotations
 import csv
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 import pytest
 
 from linkfab.cli.main import main
-from linkfab.errors import DesignError, LayeringError
+from linkfab.errors import DesignError, InterferenceError, LayeringError
+from linkfab.fabrication.machine_parts import machine_parts
 from linkfab.kinematics.motion import simulate
+from linkfab.layering.assign import pin_spans
 from linkfab.model import geometry as geo
 from linkfab.model.design import load
 from linkfab.model.machine import is_machine, load_machine, loads_machine
 from linkfab.pipeline.machine import (
     ShaftError,
-    build_machine,
+    collisions_text,
     layer_module,
+    machine_interference,
     verify_machine,
 )
+from linkfab.pipeline.stages import BuildOptions
 
 ROOT = Path(__file__).resolve().parents[1]
 DESIGNS = ROOT / "designs"
@@ -271,21 +277,62 @@ def test_phases_cannot_make_modules_meet(tmp_path):
             assert lo - 1e-9 <= p.z[0] and p.z[1] <= hi + 1e-9, p.name
 
 
+def test_a_module_reaching_into_the_next_modules_layers_collides(tmp_path):
+    """The check really sees modules meet: module 1's foot moved into module 2's band
+    (on module 2's foot's layer, both legs at one phase) collides with module 2's foot
+    at every sample; the error names both modules, both parts and the sample."""
+    m = write(tmp_path, machine_text((str(JANSEN), 0, False), (str(JANSEN), 0, False)))
+    v = verify_machine(m, BuildOptions(no_check=True))
+    mach, lay = v.machine, v.layering
+    layer = dict(lay.layer)
+    layer["m1_foot"] = layer["m2_foot"]
+    assert layer["m1_foot"] > layer["frame1"]  # past the frame plate between them
+    moved = replace(lay, layer=MappingProxyType(layer),
+                    pins=MappingProxyType(pin_spans(mach.linkage, layer)))
+    parts = machine_parts(mach, moved)
+    with pytest.raises(InterferenceError) as e:
+        machine_interference(mach, v.motion, moved, parts, poses=12)
+    rep = e.value.report
+    feet = [c for c in rep.collisions if {c.a, c.b} == {"m1_foot", "m2_foot"}]
+    assert feet and all(c.kind == "overlap" and c.volume > 100 for c in feet)
+    assert {c.sample for c in feet} == set(rep.samples)  # one phase: at every sample
+    text = str(e.value)
+    assert text.startswith(f"{m}: parts collide: ")
+    assert "module 1 (" in text and "module 2 (" in text and "at sample " in text
+    assert collisions_text(mach, replace(rep, collisions=tuple(feet))).startswith(
+        f"'m1_foot' (module 1 ({JANSEN}, phase 0°)) and 'm2_foot' (module 2 ({JANSEN}, "
+        "phase 0°)) at sample 0 (shaft at 0.0°): overlap ")
+
+
 # -- the bundled machines, built ------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def beest_build(tmp_path_factory):
-    out = tmp_path_factory.mktemp("beest") / "strandbeest"
-    rc = main(["build", str(BEEST), "-o", str(out)])
-    assert rc == 0
-    return out
+BEEST_BUILD = "linkfab build designs/machines/strandbeest-6leg.toml -o out/strandbeest-6leg"
+KLANN_BUILD = "linkfab build designs/machines/klann-4leg.toml -o out/klann-4leg"
 
 
 @pytest.fixture(scope="module")
-def klann_build(tmp_path_factory):
-    out = tmp_path_factory.mktemp("klann") / "klann"
-    return build_machine(KLANN, out, progress=False), out
+def beest_build(readme_repo, linkfab_cli):
+    """The strandbeest machine built by README's own command (one run shared with
+    tests/test_readme.py), as its output folder."""
+    r = linkfab_cli(BEEST_BUILD)
+    assert r.returncode == 0, r.stderr
+    return readme_repo / "out" / "strandbeest-6leg"
+
+
+@pytest.fixture(scope="module")
+def klann_build(readme_repo, linkfab_cli):
+    """The Klann machine built by README's own command: (its report.json, its folder)."""
+    r = linkfab_cli(KLANN_BUILD)
+    assert r.returncode == 0, r.stderr
+    out = readme_repo / "out" / "klann-4leg"
+    return json.loads((out / "report.json").read_text()), out
+
+
+@pytest.fixture(scope="module")
+def klann_verified():
+    """The Klann machine's verified stages without the 3D check (its parts and stack)."""
+    return verify_machine(KLANN, BuildOptions(no_check=True))
 
 
 def test_strandbeest_report_has_the_machine_entry(beest_build):
@@ -379,16 +426,17 @@ def test_frame_plates_enclose_pivots_journal_standoffs_and_motor_mount(beest_bui
 
 
 def test_klann_walker_builds(klann_build):
-    res, out = klann_build
-    m = res.report["machine"]
+    rep, out = klann_build
+    m = rep["machine"]
     assert (m["modules"], m["motors"], m["feet"], m["legs"]) == (4, 1, 4, 4)
     assert m["shaft"]["phases_deg"] == [0.0, 180.0, 90.0, 270.0]
     assert [s["layers"] for s in m["stack"]] == [9, 9, 9, 9]
-    assert m["layers"] == 33 and res.verified.interference.ok
+    assert m["layers"] == 33 and rep["interference"]["ok"]
     assert m["post_side"] == "above"  # below, web0 would be 17 mm up the 10 mm shaft
-    assert res.verified.shaft["need"] == pytest.approx(6.5)
+    assert m["shaft"]["needed_mm"] == pytest.approx(6.5)
     assert (out / "assembly.step").is_file() and (out / "bom.csv").is_file()
-    assert set(res.files) == set(res.report["files"])
+    on_disk = {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()}
+    assert on_disk == set(rep["files"]) | {"report.json"}
 
 
 def test_a_refused_machine_leaves_an_earlier_build(tmp_path, capsys, klann_build):
@@ -403,9 +451,8 @@ def test_a_refused_machine_leaves_an_earlier_build(tmp_path, capsys, klann_build
     assert not leftovers(out.parent, out.name)
 
 
-def test_webs_lock_the_modules_to_the_shaft_at_their_phases(klann_build):
-    res, _ = klann_build
-    v = res.verified
+def test_webs_lock_the_modules_to_the_shaft_at_their_phases(klann_verified):
+    v = klann_verified
     lk = v.machine.linkage
     webs = [p for p in v.parts if p.kind == "shaft-web"]
     assert len(webs) == 8

@@ -1,13 +1,16 @@
 """`linkfab animate DESIGN -o FILE`: the motion cycle as a GIF, a self-contained HTML page
-or an MP4 (with imageio-ffmpeg). It imports neither build123d nor trimesh nor matplotlib."""
+or an MP4 (with imageio-ffmpeg). DESIGN may be a machine file: every module at its
+phase, coloured by the machine's stack (frames, webs and legs of every module). It
+imports neither build123d nor trimesh nor matplotlib."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
+from linkfab.cli.common import load_any, machine_line
 from linkfab.errors import EXIT_FAIL, EXIT_OK
-from linkfab.model.design import load
+from linkfab.pipeline.machine import stack_machine
 from linkfab.pipeline.outdir import check_outputs, write_atomic
 from linkfab.present import animate
 
@@ -21,8 +24,14 @@ def cmd_animate(args: argparse.Namespace) -> int:
     if frames is not None:
         animate.check_raster(fmt, frames, size)
     check_outputs(args.out)
-    lk = load(args.design)
-    sc = animate.scene(lk, frames=frames, size=size)
+    lk, machine = load_any(args.design)
+    if machine is None:
+        sc = animate.scene(lk, frames=frames, size=size)
+    else:
+        print(machine_line(machine))
+        st = stack_machine(machine)  # a machine without a stack is refused (exit 1)
+        lk = st.machine.linkage
+        sc = animate.scene(lk, frames=frames, size=size, layering=st.layering)
     animate.check_raster(fmt, sc.frames, size)
     write_atomic(args.out, lambda p: animate.write(sc, p, fmt, fps))
     print(sc.summary())

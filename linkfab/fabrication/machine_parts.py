@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from linkfab.errors import stage
+from linkfab.fabrication.mount import SCREW_DIAMETERS, MachinePart, motor_mount, motor_parts
 from linkfab.fabrication.parts import (
     MATERIALS,
     PIN_MATERIAL,
@@ -45,28 +46,16 @@ from linkfab.fabrication.parts import (
 from linkfab.layering.result import Layering
 from linkfab.model.design import shaft_hole
 from linkfab.model.hardware import fastener, keepout_layers
-from linkfab.model.machine import Machine, motor_box
+from linkfab.model.machine import Machine
 from linkfab.model.motors import MOTORS
 
-SCREW_DIAMETERS = {"M1.6": 1.6, "M2": 2.0, "M2.5": 2.5, "M3": 3.0, "M4": 4.0}
+__all__ = ["CHECK_KINDS", "SCREW_DIAMETERS", "CheckPart", "MachinePart", "check_view",
+           "machine_parts", "post_reach", "shaft_reach"]
+
 CHECK_KINDS = {"standoff": "hardware", "motor": "hardware", "post": "pin", "throw": "pin"}
 """How the 3D check sees the machine's own kinds: bought parts that bear on the parts at
 their joint (a standoff tube on the plates, the motor on frame0) as "hardware", pins
 through holes as "pin"; the webs, journals and the motor shaft turn with their web."""
-
-
-@dataclass(frozen=True, eq=False)
-class MachinePart(Part):
-    """A machine part whose volume is not a profile's or a plain cylinder's (a tube, a D
-    rod, the motor's box): `nominal_volume` in mm³."""
-
-    nominal_volume: float | None = None
-
-    @property
-    def volume(self) -> float:
-        if self.nominal_volume is not None:
-            return self.nominal_volume
-        return super().volume
 
 
 @dataclass(frozen=True)
@@ -126,7 +115,7 @@ def machine_parts(machine: Machine, layering: Layering, *, material: str | None 
     lk = machine.linkage
     fab = lk.fabrication
     material = material or MATERIALS[fab.process]
-    base = make_parts(lk, layering, material=material)
+    base = make_parts(lk, layering, material=material, motor=False)
     webs = {w: m for m in machine.modules for w in m.webs}
     throws = {m.throw: m for m in machine.modules}
     posts = set(machine.posts)
@@ -152,7 +141,9 @@ def machine_parts(machine: Machine, layering: Layering, *, material: str | None 
         else:
             out.append(p)
     out += _standoffs(machine, layering, material)
-    out += _motor(machine, layering)
+    mount = motor_mount(lk, angle=0.0)  # as `place_standoffs` kept it clear
+    if mount is not None:
+        out += motor_parts(lk, layering, mount, body_kind="motor", listed=True)
     return PartSet(tuple(out), lk, layering)
 
 
@@ -208,15 +199,14 @@ def _frame(machine: Machine, p: Part, layering: Layering, material: str) -> Part
         holes.append(Hole(c, d, "pin", j))
         pts.append(c)
     what = "bearing, axles, posts, standoffs"
-    if p.component == machine.frames[0] and lk.drive.motor:
-        m = MOTORS[lk.drive.motor]
-        d = SCREW_DIAMETERS.get(m.screw, 2.0) + fab.clearance
-        for x, y in m.mount:
-            c = (machine.axis[0] + x, machine.axis[1] + y)
-            holes.append(Hole(c, d, "mount"))
+    mount = motor_mount(lk, angle=0.0)
+    if mount is not None and p.component == mount.frame:
+        m = mount.motor
+        for x, y in mount.holes:
+            c = (float(x), float(y))
+            holes.append(Hole(c, mount.hole_diameter, "mount"))
             pts.append(c)
-        box = motor_box(lk.drive, machine.axis)
-        pts += [tuple(v) for v in box]  # the plate covers the motor's face
+        pts += [tuple(v) for v in mount.box]  # the plate covers the motor's face
         what += f", {m.title} mount ({len(m.mount)} x {m.screw} countersunk)"
     where = f"{machine.source}: frame plate '{p.name}'"
     prof = Profile.around(np.array(pts), fab.bar_width / 2, tuple(holes), where)
@@ -305,14 +295,22 @@ def _throw(machine: Machine, p: Part) -> Part:
 
 
 def _post(machine: Machine, p: Part, layering: Layering) -> list[Part]:
-    """A fixed pivot of one module: a steel post glued into the frame below, its parts
-    held by an e-clip at the free end."""
+    """A fixed pivot of one module: a steel post glued into its frame plate, its parts
+    held by an e-clip at the free end; or, held at both ends (`Machine.two_sided`), a
+    dowel glued flush into both plates of the module."""
     fab = machine.fabrication
     lk = machine.linkage
     frame = next(f for f in machine.frames if p.joint in lk.components[f].joints)
-    f = _clip(fab)
     d = fab.pin_diameter
-    L = p.z[1] - p.z[0] + f.head.height
+    L = p.z[1] - p.z[0]
+    if p.joint in machine.two_sided:  # held by both plates of its module
+        other = [f for f in machine.frames if p.joint in lk.components[f].joints][-1]
+        return [replace(p, kind="post", name=f"post-{p.joint}",
+                        description=(f"fixed pivot held at both ends: Ø{d:g} x {L:.1f} mm "
+                                     f"steel dowel glued flush into {frame} and {other}"),
+                        hardware=((f"Ø{d:g} x {L:.1f} mm steel dowel pin ISO 8734", 1),))]
+    f = _clip(fab)
+    L += f.head.height
     clip = "e-clip DIN 6799" if f.kind == "rod-clip" else f"{f.size} {f.kind} head"
     post = replace(p, kind="post", name=f"post-{p.joint}",
                    description=(f"fixed pivot post: Ø{d:g} x {L:.1f} mm steel pin glued "
@@ -383,33 +381,3 @@ def _standoffs(machine: Machine, layering: Layering, material: str) -> list[Part
                 hardware=((what, 1),) if bought else (),
                 nominal_volume=math.pi / 4 * (od * od - bore * bore) * (z1 - z0)))
     return out
-
-
-def _motor(machine: Machine, layering: Layering) -> list[Part]:
-    """The catalogue motor's body under frame0 (none without a catalogue motor)."""
-    import build123d as bd
-
-    lk = machine.linkage
-    if not lk.drive.motor:
-        return []
-    m = MOTORS[lk.drive.motor]
-    fab = lk.fabrication
-    w, d, h = m.body
-    box = motor_box(lk.drive, machine.axis)
-    cx, cy = box.mean(axis=0)
-    top = layer_z(fab, layering.layer[machine.frames[0]])[0]
-    with stage("parts", "part 'motor'"):
-        solid = bd.Pos(float(cx), float(cy), top - h) * bd.Box(
-            w, d, h, align=(bd.Align.CENTER, bd.Align.CENTER, bd.Align.MIN))
-    solid.label = "motor"
-    screw = SCREW_DIAMETERS.get(m.screw, 2.0)
-    L = math.ceil(fab.thickness + 1.5 * screw)
-    screws = (f"{m.screw}x{L} countersunk screw DIN 965 (countersink frame0's holes: the "
-              "heads sit flush)")
-    return [MachinePart(
-        name="motor", kind="motor", component=None, joint=machine.journals[0], solid=solid,
-        layer=0, layers=(0, 0), z=(top - h, top), material="", length=h, diameter=None,
-        description=(f"{m.title}: body {w:g} x {d:g} x {h:g} mm under frame0, "
-                     f"{m.shaft.text}, screwed to frame0 from inside"),
-        hardware=((f"motor: {m.title}", 1), (screws, len(m.mount))),
-        nominal_volume=w * d * h)]

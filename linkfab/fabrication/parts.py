@@ -343,6 +343,8 @@ class Part:
         profile: flat parts: the outline and holes in the design plane; None otherwise.
         description: standard parts: what to buy (e.g. the bolt, nut and washers).
         hardware: standard parts: ((item, quantity), ...) for the purchase list.
+        fused: print-in-place (printed pins and their caps): the name of the flat part
+            they are printed as one body with (`PartSet.bodies`); None otherwise.
     """
 
     name: str
@@ -361,6 +363,7 @@ class Part:
     profile: Profile | None = None
     description: str = ""
     hardware: tuple[tuple[str, int], ...] = ()
+    fused: str | None = None
 
     @property
     def flat(self) -> bool:
@@ -429,8 +432,8 @@ class PartSet(Sequence[Part]):
         long as bought or cut, a post flange, a clip, a rivet's set end), the other way
         round for the pins in the layering's `heads_down`; each a cylinder of its widest
         diameter (a hex nut's across corners), moving with its joint. Not fabricated: the
-        BOM lists them with the pins. An end of zero height (a printed pin's fused foot)
-        has no solid."""
+        BOM lists them with the pins (a printed cap is printed with its pin's body,
+        `bodies`). An end of zero height (a printed pin's fused foot) has no solid."""
         down = self.layering.heads_down
         out = []
         for pin in self.parts:
@@ -454,8 +457,19 @@ class PartSet(Sequence[Part]):
                 out.append(Part(name=name, kind="hardware", component=None, joint=pin.joint,
                                 solid=_cylinder(x, y, za, zb, d / 2, name), layer=pin.layer,
                                 layers=pin.layers, z=(za, zb), material=material,
-                                length=zb - za, diameter=d, description=f.size))
+                                length=zb - za, diameter=d, description=f.size,
+                                fused=pin.fused))
         return tuple(out) + self._tools(out)
+
+    def bodies(self) -> dict[str, tuple[Part, ...]]:
+        """Print-in-place: the bodies to print, body name -> its parts: every flat part
+        (component or spacer), with the printed pins fused to it and their caps
+        (`Part.fused`). Bought pins and shafts are not printed."""
+        out: dict[str, list[Part]] = {p.name: [p] for p in self.flat}
+        for p in (*self.pins, *self.fasteners()):
+            if p.fused is not None:
+                out[p.fused].append(p)
+        return {k: tuple(v) for k, v in out.items()}
 
     def _tools(self, hardware: Sequence[Part]) -> tuple[Part, ...]:
         """Each tool (``tool-<name>``) as a cylinder of its diameter moving with its
@@ -488,7 +502,7 @@ def layer_z(fab: Fabrication, layer: int) -> tuple[float, float]:
 
 
 def make_parts(linkage: Linkage, layering: Layering, *, material: str | None = None,
-               servo: bool = False) -> PartSet:
+               servo: bool = False, motor: bool = True) -> PartSet:
     """Build every part of `linkage` on the layers of `layering`.
 
     Args:
@@ -497,6 +511,8 @@ def make_parts(linkage: Linkage, layering: Layering, *, material: str | None = N
             (lowest, highest) layer, ``.heads_down``).
         material: material of the flat parts (default: plywood for laser, PLA for fdm).
         servo: the input only rocks: a servo with a horn drives it (the BOM says so).
+        motor: mount a catalogue motor (`fabrication.mount.with_motor`: screw holes in
+            the frame, the body and screws as parts); a machine mounts its own.
     Returns:
         The PartSet: one part per component, one pin (or motor shaft) per pin joint, one
         spacer ring per empty layer crossed by a pin.
@@ -514,9 +530,12 @@ def make_parts(linkage: Linkage, layering: Layering, *, material: str | None = N
     motor_joints = {m.joint for m in linkage.motors}
 
     profiles = component_profiles(linkage)
+    spans = _pin_spans(linkage, layering, layer_of)
+    bases = _fused_bases(linkage, layering, spans, layer_of)
+    part_of: dict[str, str] = {}
     parts: list[Part] = []
     for comp in linkage.components.values():
-        prof = profiles[comp.name]
+        prof = _fused_solid(profiles[comp.name], comp.name, bases)
         kind = (
             "frame"
             if comp.fixed
@@ -525,11 +544,11 @@ def make_parts(linkage: Linkage, layering: Layering, *, material: str | None = N
             else ("bar" if len(comp.joints) == 2 else "plate")
         )
         L = layer_of[comp.name]
+        part_of[comp.name] = names.take(comp.name)
         parts.append(
-            _flat_part(names.take(comp.name), kind, comp.name, None, prof, L, fab, material)
+            _flat_part(part_of[comp.name], kind, comp.name, None, prof, L, fab, material)
         )
 
-    spans = _pin_spans(linkage, layering, layer_of)
     spacers: list[Part] = []
     for j in linkage.pins:
         lo, hi = spans[j]
@@ -545,7 +564,13 @@ def make_parts(linkage: Linkage, layering: Layering, *, material: str | None = N
             desc, hw = f.bom(z1 - z0)
             diameter = fab.pin_diameter
             pin_material = PIN_MATERIAL if f.bought else material
-        if j in layering.heads_down:
+        base = bases.get(j)  # print-in-place: (layer, component) the pin is fused to
+        if base is not None:  # ... and through the layer gap to its cap
+            up = j not in layering.heads_down
+            z0, z1 = (z0, z1 + fab.layer_gap) if up else (z0 - fab.layer_gap, z1)
+            desc += (", fused to the lowest part" if up else
+                     ", fused to the top part, cap below")
+        elif j in layering.heads_down:
             desc += ", head down (nut on top)"
         name = names.take(f"{kind}-{j}")
         parts.append(
@@ -563,21 +588,64 @@ def make_parts(linkage: Linkage, layering: Layering, *, material: str | None = N
                 diameter=diameter,
                 description=desc,
                 hardware=hw,
+                fused=None if base is None or base[1] is None else part_of[base[1]],
             )
         )
+        pin_at = len(parts) - 1
         used = {layer_of[c] for c in linkage.components_of(j)}
         for L in range(lo, hi + 1):
             if L in used:
                 continue
             bore = diameter + fab.clearance  # a pin's hole; a motor shaft's, running free
+            fuse = base == (L, None)  # a printed pin fused to the spacer at its end: no hole
             ring = Profile(
-                np.array([[x, y]]), fab.bar_width / 2, (Hole((x, y), bore, "pin", j),),
+                np.array([[x, y]]), fab.bar_width / 2,
+                () if fuse else (Hole((x, y), bore, "pin", j),),
                 f"{linkage.source}: spacer at joint '{j}' on layer {L}",
             )
             spacers.append(
                 _flat_part(names.take(f"spacer-{j}-{L}"), "spacer", None, j, ring, L, fab, material)
             )
-    return PartSet(tuple(parts + spacers), linkage, layering)
+            if fuse:
+                parts[pin_at] = replace(parts[pin_at], fused=spacers[-1].name)
+    ps = PartSet(tuple(parts + spacers), linkage, layering)
+    if not motor:
+        return ps
+    from linkfab.fabrication.mount import with_motor  # (mount builds on this module)
+
+    return with_motor(ps)  # a catalogue motor: its mount on the frame, body and screws
+
+
+def printed_pins(linkage: Linkage) -> tuple[str, ...]:
+    """The pins printed in place (fastener "printed", not motor shafts), in joint order."""
+    shafts = {m.joint for m in linkage.motors}
+    return tuple(j for j in linkage.pins
+                 if j not in shafts and linkage.fastener(j).kind == "printed")
+
+
+def _fused_bases(linkage: Linkage, layering: Layering, spans: Mapping[str, tuple[int, int]],
+                 layer_of: Mapping[str, int]) -> dict[str, tuple[int, str | None]]:
+    """Print-in-place: printed pin -> (layer, component) of the part it is fused to: the
+    lowest layer of its span (the highest for a pin in `heads_down`: its cap below), the
+    component on that layer, or None for a spacer there."""
+    out = {}
+    for j in printed_pins(linkage):
+        lo, hi = spans[j]
+        L = hi if j in layering.heads_down else lo
+        on = [c for c in linkage.components_of(j) if layer_of[c] == L]
+        out[j] = (L, on[0] if on else None)
+    return out
+
+
+def _fused_solid(prof: Profile, component: str,
+                 bases: Mapping[str, tuple[int, str | None]]) -> Profile:
+    """The profile without its holes at the printed pins fused to `component`: the pin
+    grows out of solid material."""
+    fused = {j for j, (_, c) in bases.items() if c == component}
+    if not fused:
+        return prof
+    return replace(prof, holes=tuple(h for h in prof.holes
+                                     if not (h.kind == "pin" and h.joint in fused)))
 
 
 def component_profiles(linkage: Linkage) -> dict[str, Profile]:

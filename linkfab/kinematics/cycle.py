@@ -9,9 +9,9 @@ import numpy as np
 
 from linkfab.errors import LockupError, MarginError
 from linkfab.kinematics.motion import Motion, simulate
+from linkfab.kinematics.summary import cycle_summary
 from linkfab.model.design import Linkage
 from linkfab.model.plan import plan
-from linkfab.present.motion import cycle_summary
 
 BETWEEN_STEP = math.radians(0.5)
 """Largest motor-angle step of the check between samples: every sampling step (and the
@@ -30,7 +30,7 @@ def check_cycle(linkage: Linkage, motion: Motion, *, min_margin: float = DEFAULT
         linkage: the design; motion: its Motion (single design, any samples).
         min_margin: the smallest acceptable 1 − |t| over every non-rigid triangle.
     Returns:
-        The cycle summary (`report.cycle_summary`), with "min_margin_required".
+        The cycle summary (`kinematics.summary.CycleReport`), with "min_margin_required".
     Raises:
         LockupError: a sample where a triangle cannot close (the first one).
         MarginError: the smallest margin is below `min_margin` (names sample and joint).

@@ -40,8 +40,9 @@ each module is rebuilt around the crankshaft (names prefixed ``m<k>_``, the mirr
   journal end in the top frame), every fixed pivot of every module as a through-axle
   ``axle_<name>`` (supported by every plate: two-sided) where no moving part of any
   module passes over the pivot, else as a post per module (``m<k>_<name>``, glued into
-  the frame below the module or above it), and the standoffs ``S1`` … (pins through
-  every plate, tied by bolts).
+  the frame below the module or above it; held by both plates of its module, a dowel
+  flush in each, where only other modules' parts pass over it: `Machine.two_sided`),
+  and the standoffs ``S1`` … (pins through every plate, tied by bolts).
 
 Pure data and numpy: no CAD imports.
 """
@@ -145,6 +146,8 @@ class Machine:
         journals: the joints J0 … JN on the axis (J0: the motor shaft).
         axles: fixed pivot joint -> (x, y); standoffs: standoff joint -> (x, y).
         standoffs_given: whether the file placed the standoffs.
+        posts: post joint -> (x, y); two_sided: the posts held by both plates of their
+            module (the others are glued into the plate on `post_side`).
     """
 
     name: str
@@ -163,11 +166,20 @@ class Machine:
     post_side: str = "below"
     post_side_given: bool = False
     rebuild: Any = field(default=None, repr=False)
+    two_sided: frozenset[str] = frozenset()
 
     def with_post_side(self, side: str) -> Machine:
         """The same machine with its posts in the frame plates on the other side of each
         module ("below" or "above")."""
         return replace(self.rebuild(side), source_sha256=self.source_sha256)
+
+    def with_samples(self, samples: int) -> Machine:
+        """The same machine simulated and laid out over `samples` uniform samples."""
+        lk = self.linkage.replace(motion=replace(self.linkage.motion, samples=samples))
+        old = self.rebuild
+        return replace(self, linkage=lk,
+                       rebuild=None if old is None else (
+                           lambda side: old(side).with_samples(samples)))
 
     @property
     def fabrication(self) -> Fabrication:
@@ -386,6 +398,7 @@ def _assemble(err: ErrorAt, source: str, name: str, specs: list, fab: Fabricatio
     frames = tuple(f"frame{k}" for k in range(n + 1))
     ax = (float(axis[0]), float(axis[1]))
     axles, where_of = _pivots(legs, set())
+    where_of_all = dict(where_of)
     lk = _merged(source, name, fab, drive, samples, legs, axles, where_of, {}, {}, journals,
                  frames, ax, direction)
     groups: dict[tuple, tuple[int, list[str]]] = {}
@@ -402,14 +415,18 @@ def _assemble(err: ErrorAt, source: str, name: str, specs: list, fab: Fabricatio
     pivot_pts = dict(axles)  # (every pivot: the positions do not depend on the mode)
     axles, where_of = _pivots(legs, posted)
     posts = {k: _post_names(k, lg, posted) for k, lg, _ in legs}
+    both = _two_sided(lk, legs, specs, groups, posted, posts, where_of_all, fab) if (
+        pivots == "auto") else frozenset()
     if standoffs is None:
         standoffs = place_standoffs(lk, [g[1] for g in groups.values()], journals,
                                     pivot_pts, STANDOFFS)
     stand = {f"S{i + 1}": (float(x), float(y)) for i, (x, y) in enumerate(standoffs)}
-    for group in posts.values():
-        _check_frame_points(err, ax, {**axles, **group}, stand, fab)
     lk = _merged(source, name, fab, drive, samples, legs, axles, where_of, posts, stand,
-                 journals, frames, ax, direction, side)
+                 journals, frames, ax, direction, side, both)
+    allposts = {p: xy for k in posts for p, xy in posts[k].items()}
+    for f in frames:  # each plate's holes, the posts of both its modules among them
+        held = {j: allposts[j] for j in lk.components[f].joints if j in allposts}
+        _check_frame_points(err, ax, {**axles, **held}, stand, fab)
     modules = []
     for (k, lg, design), spec in zip(legs, specs):
         _, _, path, phase, mirror, leg = spec
@@ -424,11 +441,10 @@ def _assemble(err: ErrorAt, source: str, name: str, specs: list, fab: Fabricatio
             joints=MappingProxyType({a: b for a, b in lg.joint_map.items()
                                      if a != "__throw__"}),
             mirror_joints=MappingProxyType(dict(lg.mirror_map))))
-    allposts = {p: xy for k in posts for p, xy in posts[k].items()}
     return Machine(name, source, tuple(modules), lk, ax, direction, frames, journals,
                    MappingProxyType(axles), MappingProxyType(stand), given,
                    posts=MappingProxyType(allposts), post_side=side,
-                   post_side_given=side_given, rebuild=rebuild)
+                   post_side_given=side_given, rebuild=rebuild, two_sided=both)
 
 
 def _pivots(legs: list, posted: set) -> tuple[dict, dict]:
@@ -460,6 +476,30 @@ def _post_names(k: int, lg: _Leg, posted: set) -> dict[str, tuple[float, float]]
     return out
 
 
+def _two_sided(lk: Linkage, legs: list, specs: list, groups: dict, posted: set,
+               posts: dict, where_of: dict, fab: Fabrication) -> frozenset[str]:
+    """The posts held by both frame plates of their module: a pivot that a part of
+    another module passes over (no axle through every plate) but no moving part of its
+    own module does, at a point no other module has a pivot (its hole in a plate between
+    two modules is its own)."""
+    def key(p) -> tuple[float, float]:
+        return (round(float(p[0]), 6), round(float(p[1]), 6))
+
+    count: dict[tuple, int] = {}
+    for _, lg, _ in legs:
+        for at in {key(p) for p in lg.fixed.values()}:
+            count[at] = count.get(at, 0) + 1
+    out = set()
+    for (k, lg, _), spec in zip(legs, specs):
+        own = groups[(str(spec[2].resolve()), spec[4])]
+        for name, xy in posts[k].items():
+            at = key(xy)
+            if at in posted and count[at] == 1 and not _crossed(
+                    lk, {}, {at: where_of[at]}, [own], fab):
+                out.add(name)
+    return frozenset(out)
+
+
 def _crossed(lk: Linkage, axles: dict, where_of: dict, groups, fab: Fabrication) -> set:
     """Positions of the fixed pivots that a moving part of some module not joined to
     them passes over (within the pivot's disc plus the parts' half width), over the
@@ -473,7 +513,7 @@ def _crossed(lk: Linkage, axles: dict, where_of: dict, groups, fab: Fabrication)
             others = [c for c in comps if nm not in lk.components[c].joints]
             if not others:
                 continue
-            d = swept_clearance(lk, np.array([axles[nm]]), samples=lk.motion.samples,
+            d = swept_clearance(lk, np.array([at]), samples=lk.motion.samples,
                                 components=others)[0]
             if d < rp + 0.25:
                 out.add(at)
@@ -580,7 +620,7 @@ def _rebuild(err: ErrorAt, where: str, source: str, leg: Linkage, crank: Compone
 def _merged(source: str, name: str, fab: Fabrication, drive: Drive, samples: int,
             legs: list, axles: dict, where_of: dict, posts: dict, standoffs: dict,
             journals: tuple, frames: tuple, axis: tuple[float, float], direction: str,
-            side: str = "below") -> Linkage:
+            side: str = "below", both: frozenset = frozenset()) -> Linkage:
     """The Linkage of the whole machine."""
     names: list[str] = []
     init: list[tuple[float, float]] = []
@@ -599,9 +639,11 @@ def _merged(source: str, name: str, fab: Fabrication, drive: Drive, samples: int
         for s, p in group.items():
             add(s, p)
     comps: dict[str, Component] = {}
-    for k, f in enumerate(frames):
+    for k, f in enumerate(frames):  # frame k: the top of module k, the bottom of k+1
+        one = [p for p in posts.get(k + 1 if side == "below" else k, ()) if p not in both]
+        two = [p for m in (k, k + 1) for p in posts.get(m, ()) if p in both]
         comps[f] = Component(f, (journals[k],) + tuple(axles) + tuple(standoffs)
-                             + tuple(posts.get(k + 1 if side == "below" else k, ())), True)
+                             + tuple(one) + tuple(two), True)
     motors = []
     fasteners: dict[str, str] = {}
     trace: list[str] = []

@@ -43,6 +43,7 @@ from linkfab.layering import assign as lay
 from linkfab.layering.assign import pin_keepout, pin_spans
 from linkfab.layering.result import Conflict, Layering
 from linkfab.layering.solve import solve, turn_bolts
+from linkfab.model import geometry as geo
 from linkfab.model.machine import Machine, Module, load_machine
 from linkfab.pipeline import build as single
 from linkfab.pipeline import outdir
@@ -112,7 +113,8 @@ def layer_module(machine: Machine, module: Module, motion: Motion | None = None)
         prob = lay.problem(sub, sw)
     except LayeringError as e:
         raise e.named(module.label) from None
-    quiet_pins = {module.throw, *module.journals, *machine.axles, *machine.standoffs}
+    quiet_pins = {module.throw, *module.journals, *machine.axles, *machine.standoffs,
+                  *(p for p in module.posts if p in machine.two_sided)}
     comps = list(prob.comps)
     lo, hi = comps.index(module.frames[0]), comps.index(module.frames[1])
     post = post_reach(sub.fabrication)
@@ -237,6 +239,178 @@ def layer_machine(machine: Machine) -> tuple[ModuleLayering, ...]:
     return tuple(out)
 
 
+@dataclass(frozen=True, eq=False)
+class MachineStack:
+    """The machine's stack: the machine with its posts on the side chosen (`machine`),
+    each module's layering and base layer (`modules`), the whole stack (`layering`) and
+    the motor shaft the stack needs (`need`) and has (`length`), mm."""
+
+    machine: Machine
+    modules: tuple[ModuleLayering, ...]
+    layering: Layering
+    need: float
+    length: float
+
+    def to_dict(self) -> dict:
+        """`linkfab layers --json` of a machine: the whole stack's `Layering.to_dict()`
+        with a `machine` entry per module."""
+        out = self.layering.to_dict()
+        out["machine"] = {
+            "source": self.machine.source, "modules": len(self.machine.modules),
+            "post_side": self.machine.post_side,
+            "frames": {f: self.layering.layer[f] for f in self.machine.frames},
+            "shaft": {"needed_mm": round(self.need, 6), "motor_shaft_mm": self.length},
+            "pivots": pivot_support(self.machine, self.modules),
+            "stack": [{"module": ml.module.index, "design": ml.module.design,
+                       "phase_deg": ml.module.phase, "mirror": ml.module.mirror,
+                       "layers": ml.layering.count,
+                       "machine_layers": [ml.base, ml.base + ml.top],
+                       "proof": ml.layering.proof,
+                       "layering": ml.layering.to_dict()} for ml in self.modules],
+        }
+        return out
+
+    def summary(self) -> str:
+        """The text `linkfab layers` prints of a machine: one line per module, then the
+        whole stack's table."""
+        m = self.machine
+        lines = [f"{m.name} ({m.source}): {len(m.modules)} module"
+                 f"{'s' if len(m.modules) != 1 else ''}, {self.layering.count} layers "
+                 f"(frame plates on layers "
+                 + ", ".join(str(self.layering.layer[f]) for f in m.frames) + "), "
+                 f"posts in the frame {m.post_side} each module; motor shaft "
+                 f"{self.need:.1f} mm of its {self.length:g} mm"]
+        for ml in self.modules:
+            lines.append(f"  {ml.module.label}: {ml.layering.count} layers, machine layers "
+                         f"{ml.base}–{ml.base + ml.top} ({ml.layering.proof})")
+        lines.append("fixed pivots:")
+        lines += pivot_lines(pivot_support(m, self.modules))
+        return "\n".join(lines) + "\n\n" + self.layering.summary()
+
+
+def pivot_support(machine: Machine, modules: tuple[ModuleLayering, ...],
+                  motion: Motion | None = None) -> list[dict]:
+    """How every fixed pivot is held, and why a post is not held at both ends.
+
+    A through-axle (``axle_<name>``) runs through every frame plate: held at both ends in
+    every module. A post (``m<k>_<name>``) is glued into one frame plate of its module; a
+    column from it to the module's other plate would span every layer of the module, so
+    it is possible only when no part of the module must stay out of the pin's span: the
+    layering's pin rule (the part's footprint meets the pin's disc somewhere in the
+    continuous cycle, `layering.clearance`). Each post names the part that sweeps across
+    the column most deeply (its sample, motor angle and the overlap with the disc), or,
+    when the module has none, why it is a post anyway (``[machine] pivots = "posts"``,
+    or a part of another module passes over the same point: one axle through every
+    plate cannot be made there).
+
+    Returns:
+        One dict per pivot: ``pivot``, ``module`` (None for an axle), ``support``
+        ("both ends" or "one end"), ``frames`` (the plates holding it) and, for a post,
+        ``crossed_by`` ({part, sample, angle_deg, overlap_mm} or None) and ``why``.
+    """
+    lk = machine.linkage
+    disc = pin_keepout(lk)
+    out = []
+    for a in machine.axles:
+        out.append({"pivot": a, "module": None, "support": "both ends",
+                    "frames": [f for f in machine.frames if a in lk.components[f].joints],
+                    "crossed_by": None, "why": "a through-axle: no moving part of any "
+                    "module passes over it"})
+    for ml in modules:
+        mod = ml.module
+        for p in mod.posts:
+            frames = [f for f in mod.frames if p in lk.components[f].joints]
+            if p in machine.two_sided:
+                out.append({"pivot": p, "module": mod.index, "support": "both ends",
+                            "frames": frames, "crossed_by": None,
+                            "why": (f"a dowel glued flush into {frames[0]} and {frames[1]}: "
+                                    f"no part of {mod.label} crosses its column (parts of "
+                                    "other modules pass over the point, across a plate)")})
+                continue
+            far = next(f for f in mod.frames if f not in frames)
+            hits = sorted({c.b for c in ml.layering.pin_conflicts
+                           if c.a == p and c.kind != "band" and c.b not in mod.frames})
+            if hits:
+                if motion is None:
+                    motion = simulate(lk)
+                deep = [_deepest(lk, motion, p, c, disc[p][0]) for c in hits]
+                k, worst = min(enumerate(deep), key=lambda kv: kv[1][2])
+                sample, deg, gap = worst
+                part = hits[k]
+                why = (f"'{part}' sweeps across its column to {far}: deepest at sample "
+                       f"{sample} ({deg:.1f}°), {-gap:.2f} mm into the pin's "
+                       f"{disc[p][0]:g} mm disc")
+                crossed = {"part": part, "sample": sample, "angle_deg": round(deg, 6),
+                           "overlap_mm": round(-gap, 6), "disc_mm": disc[p][0]}
+            else:
+                crossed = None
+                why = (f"its column to {far} is clear in {mod.label}; "
+                       + ("[machine] pivots = \"posts\" makes it a post"
+                          if _pivots_mode(machine) == "posts" else
+                          "a part of another module passes over the same point, so no "
+                          "axle through every plate fits there"))
+            out.append({"pivot": p, "module": mod.index, "support": "one end",
+                        "frames": frames, "crossed_by": crossed, "why": why})
+    return out
+
+
+def _deepest(lk, motion: Motion, pin: str, comp: str, disc: float,
+             ) -> tuple[int, float, float]:
+    """(sample, motor angle in degrees, clearance) where component `comp`'s footprint
+    comes deepest into the disc of the fixed pin `pin` over the sampled cycle (the
+    clearance < 0: an overlap)."""
+    P = np.asarray(motion.positions, float)
+    q = lk.initial[lk.joint_index(pin)]
+    V = P[:, geo.hull_joints(lk, comp)]  # (n, H, 2)
+    d = geo.point_segment_distance(q, V, np.roll(V, -1, axis=1)).min(axis=1)
+    if V.shape[1] >= 3:
+        d = np.where(geo._inside(V, np.broadcast_to(q, (len(V), 2))), 0.0, d)
+    d = d - geo.footprint_radius(lk) - disc
+    i = int(np.argmin(d))
+    return i, math.degrees(float(motion.angles[i])), float(d[i])
+
+
+def _pivots_mode(machine: Machine) -> str:
+    """The machine file's [machine] pivots ("auto" when not read from a file)."""
+    try:
+        from linkfab.model.tomlio import parse, read_source
+
+        text, _ = read_source(machine.source, "machine", LinkfabError)
+        return str(parse(text, machine.source, LinkfabError).get("machine", {}).get(
+            "pivots", "auto"))
+    except (LinkfabError, OSError, AttributeError):
+        return "auto"
+
+
+def pivot_lines(pivots: list[dict]) -> list[str]:
+    """The text of `pivot_support`: one line per axle, one per crossing part of posts."""
+    axles = [p for p in pivots if p["module"] is None]
+    both = [p for p in pivots if p["module"] is not None and p["support"] == "both ends"]
+    posts = [p for p in pivots if p["support"] == "one end"]
+    lines = []
+    if axles:
+        lines.append("  held at both ends (through every frame plate): "
+                     + ", ".join(p["pivot"] for p in axles))
+    if both:
+        lines.append("  held at both ends (by both plates of their module): "
+                     + ", ".join(f"{p['pivot']} ({' + '.join(p['frames'])})" for p in both))
+    if posts:
+        lines.append(f"  held at one end (posts glued into one plate): {len(posts)} pivots")
+        for p in posts:
+            lines.append(f"    {p['pivot']} (module {p['module']}, in "
+                         f"{', '.join(p['frames'])}): {p['why']}")
+    return lines
+
+
+def stack_machine(machine: Machine) -> MachineStack:
+    """The machine's stack (see `_stack`), as a `MachineStack`.
+
+    Raises:
+        LayeringError: no stack exists. ShaftError: the motor's shaft is too short.
+    """
+    return MachineStack(*_stack(machine))
+
+
 def _stack(m: Machine) -> tuple[Machine, tuple, Layering, float, float]:
     """The stack of the machine, with its posts in the frames below the modules or above
     them (unless the file says which): whichever lets the motor's shaft reach the first
@@ -276,7 +450,7 @@ def _stack(m: Machine) -> tuple[Machine, tuple, Layering, float, float]:
 
 
 def machine_interference(machine: Machine, motion: Motion, layering: Layering,
-                         parts: PartSet) -> InterferenceReport:
+                         parts: PartSet, poses: int | None = None) -> InterferenceReport:
     """The 3D check of every part, bolt head and nut, standoff and the motor body over
     every sample, one band of the stack at a time.
 
@@ -286,9 +460,22 @@ def machine_interference(machine: Machine, motion: Motion, layering: Layering,
     common band (the bands cover the stack and overlap at the frames), so every pair that
     could touch is checked; pairs in different bands are apart along z at every pose.
 
+    Args:
+        poses: None (every sample) or N samples spread over the cycle (plus the
+            layering's sample of least clearance), as `check_interference` takes them.
     Raises:
         InterferenceError: two parts collide (naming the modules, the parts, the sample).
     """
+    rep = machine_report(machine, motion, layering, parts, poses)
+    if not rep.ok:
+        raise InterferenceError(f"{machine.source}: parts collide: "
+                                f"{collisions_text(machine, rep)}", report=rep)
+    return rep
+
+
+def machine_report(machine: Machine, motion: Motion, layering: Layering, parts: PartSet,
+                   poses: int | None = None) -> InterferenceReport:
+    """The 3D check of `machine_interference`, returned whether or not parts collide."""
     lk = machine.linkage
     fab = lk.fabrication
     every = list(parts) + list(parts.fasteners())
@@ -301,17 +488,18 @@ def machine_interference(machine: Machine, motion: Motion, layering: Layering,
     reports = []
     for lo, hi in bands:
         group = [p for p in every if p.z[1] >= lo - 1e-6 and p.z[0] <= hi + 1e-6]
-        reports.append(check_interference(lk, motion=motion, layering=layering,
-                                          parts=check_view(group)))
-    rep = _merge(machine, every, reports)
-    if not rep.ok:
-        cols = list(rep.collisions)
-        pairs = list(dict.fromkeys((c.a, c.b) for c in cols))
-        shown = "; ".join(_collision_text(machine, next(c for c in cols if (c.a, c.b) == ab))
-                          for ab in pairs[:3])
-        more = f" (and {len(pairs) - 3} more pairs)" if len(pairs) > 3 else ""
-        raise InterferenceError(f"{machine.source}: parts collide: {shown}{more}", report=rep)
-    return rep
+        reports.append(check_interference(lk, poses=poses, motion=motion,
+                                          layering=layering, parts=check_view(group)))
+    return _merge(machine, every, reports)
+
+
+def collisions_text(machine: Machine, rep: InterferenceReport) -> str:
+    """The first three colliding pairs of `rep`, each with its modules, sample and angle."""
+    cols = list(rep.collisions)
+    pairs = list(dict.fromkeys((c.a, c.b) for c in cols))
+    shown = "; ".join(_collision_text(machine, next(c for c in cols if (c.a, c.b) == ab))
+                      for ab in pairs[:3])
+    return shown + (f" (and {len(pairs) - 3} more pairs)" if len(pairs) > 3 else "")
 
 
 def part_module(machine: Machine, name: str) -> str:
@@ -443,6 +631,41 @@ def verify_machine(machine: Machine | str | Path, options: BuildOptions | None =
                            dict(timer.times))
 
 
+@dataclass(frozen=True, eq=False)
+class MachineCheck:
+    """`linkfab check` of a machine: its stack, cycle, parts and the 3D check's report
+    (`report.ok` False when parts collide)."""
+
+    stack: MachineStack
+    motion: Motion
+    parts: PartSet
+    report: InterferenceReport
+
+    @property
+    def machine(self) -> Machine:
+        return self.stack.machine
+
+
+def check_machine(machine: Machine | str | Path, poses: int | None = None,
+                  timer: Timer | None = None) -> MachineCheck:
+    """The 3D check of the whole machine (the stages of `verify_machine` up to the
+    interference check, without the sheets' layout), over every sample or `poses` of them.
+
+    Raises:
+        DesignError: a malformed machine or leg file (exit 2).
+        LockupError, LayeringError, ShaftError: an earlier check fails (exit 1).
+    """
+    timer = timer or quiet()
+    m = machine if isinstance(machine, Machine) else timer("load", lambda: load_machine(machine))
+    motion = timer("simulate", lambda: simulate(m.linkage))
+    st = timer("layering", lambda: stack_machine(m))
+    timer("cad import", import_cad)
+    ps = timer("parts", lambda: machine_parts(st.machine, st.layering))
+    rep = timer("interference",
+                lambda: machine_report(st.machine, motion, st.layering, ps, poses))
+    return MachineCheck(st, motion, ps, rep)
+
+
 # -- report and writer -----------------------------------------------------------------------
 
 
@@ -520,6 +743,7 @@ def machine_entry(v: VerifiedMachine) -> dict:
         "least_clearance": least,
         "least_moving_clearance": least_moving,
         "post_side": m.post_side,
+        "pivots": pivot_support(m, v.modules, v.motion),
         "gait": None if g is None else g.to_dict(),
     }
 

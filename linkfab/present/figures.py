@@ -13,11 +13,11 @@ import numpy as np
 from linkfab.errors import LayeringError
 from linkfab.kinematics import motion
 from linkfab.kinematics.motion import Motion, simulate
+from linkfab.kinematics.summary import lockup
 from linkfab.layering.assign import Conflict, Layering, pin_keepout
 from linkfab.model import geometry as geo
 from linkfab.model.design import Linkage
 from linkfab.model.geometry import convex_hull
-from linkfab.present.motion import lockup
 
 if TYPE_CHECKING:
     from linkfab.editing.editor import EditResult

@@ -14,11 +14,11 @@ from linkfab.errors import LinkfabError
 from linkfab.fabrication.parts import Arc, Hole, Profile, component_profiles, hole_segments
 from linkfab.kinematics.gait import gait, ground_contact
 from linkfab.kinematics.motion import Motion, closing_step, simulate
+from linkfab.kinematics.summary import lockup
 from linkfab.layering.assign import assign_layers
 from linkfab.layering.result import Layering
 from linkfab.model.design import Linkage
 from linkfab.model.geometry import component_frames
-from linkfab.present.motion import lockup
 
 DEFAULT_SIZE = (640, 480)
 DEFAULT_FRAMES = 360

@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 t_import = time.perf_counter()
-from linkfab.pipeline.machine import build_machine
+from linkfab.pipeline.machine import build_machine, pivot_lines
 from linkfab.pipeline.progress import timings_text
 
 t_import = time.perf_counter() - t_import
@@ -49,6 +49,8 @@ def machine(path: Path) -> float:
               f"(continuous ≥ {st['clearance_bound_mm']:.3f} mm)")
     print(f"posts in the frame {m['post_side']} each module: {len(m['posts'])}; through-axles "
           f"{len(m['axles'])}; standoffs {m['standoffs']}")
+    print("fixed pivots:")
+    print("\n".join(pivot_lines(m["pivots"])))
     kinds: dict[str, int] = {}
     for p in v.parts:
         kinds[p.kind] = kinds.get(p.kind, 0) + 1
