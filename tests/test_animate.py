@@ -308,7 +308,9 @@ def test_a_failed_write_leaves_nothing(tmp_path, monkeypatch, capsys):
     assert nothing_left(tmp_path)
 
 
-@pytest.mark.parametrize("design", sorted(p.name for p in DESIGNS.glob("*.toml"))
+# (the strandbeest, whose layering alone takes 10 s, is animated by README's example)
+@pytest.mark.parametrize("design", sorted(p.name for p in DESIGNS.glob("*.toml")
+                                          if p.stem != "strandbeest-3leg")
                          + ["fivebar-two-motors.toml"])
 def test_every_design_animates(tmp_path, design):
     path = DESIGNS / design if (DESIGNS / design).exists() else FIVEBAR

@@ -488,3 +488,27 @@ def test_a_batch_builds_designs_and_machines(tmp_path, capsys):
     assert rep["machine"]["modules"] == 1 and rep["machine"]["legs"] == 2
     assert rep["machine"]["stack"][0]["layers"] == 9
     assert "machine " + str(m) + ": built into" in text
+
+
+def test_a_single_linkage_between_two_frame_plates():
+    """designs/machines/crank-rocker-frame.toml: the crank-rocker as a one-module machine
+    has a plate on each face of its stack, tied by standoffs through both, and its rocker
+    pivot is an axle carried by both plates (nothing passes over O4); the 3D check
+    passes with the axle, the standoffs and the motor."""
+    v = verify_machine(DESIGNS / "machines" / "crank-rocker-frame.toml")
+    ps = {p.name: p for p in v.parts}
+    f0, f1 = ps["frame0"], ps["frame1"]
+    assert f0.z[1] < f1.z[0]  # the plates on both faces of the module's layers
+    legs = [p for p in v.parts if p.flat and p.component and p.component.startswith("m1_")
+            and p.kind != "shaft-web"]
+    assert all(f0.z[1] <= p.z[0] and p.z[1] <= f1.z[0] for p in legs)
+    axle = ps["pin-axle_O4"]
+    assert axle.z[0] <= f0.z[0] + 1e-9 and axle.z[1] >= f1.z[1] - 1e-9  # through both
+    lk = v.machine.linkage
+    at = lk.initial[lk.joint_index("axle_O4")]
+    for plate in (f0, f1):  # with its hole in each plate
+        assert any(np.hypot(*(np.asarray(h.center) - at)) < 1e-9 for h in plate.profile.holes)
+    standoffs = [p for p in v.parts if p.name.startswith("standoff-")]
+    assert len(standoffs) >= 2
+    assert all(f0.z[1] <= s.z[0] + 1e-9 and s.z[1] <= f1.z[0] + 1e-9 for s in standoffs)
+    assert v.interference.ok and "motor" in v.interference.parts

@@ -100,7 +100,8 @@ def _build_machine(args: argparse.Namespace, kw: dict) -> int:
         check = "3D check skipped (--no-check)"
     else:
         least = m["least_moving_clearance"] or m["least_clearance"]
-        check = (f"no collisions ({len(rep.parts)} parts, bolt heads, nuts and the motor) "
+        kit = "bolt heads, nuts and the motor" if "motor" in rep.parts else "bolt heads and nuts"
+        check = (f"no collisions ({len(rep.parts)} parts, {kit}) "
                  f"over {len(rep.samples)} poses"
                  + (f", least clearance between moving parts {least['clearance']:.3f} mm "
                     f"({least['a']} / {least['b']}, sample {least['sample']})" if least else ""))
