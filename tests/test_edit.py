@@ -235,6 +235,64 @@ def test_margins_match_motion_and_the_cosine_law(leg):
         np.testing.assert_allclose(1 - np.abs(t), m.triangle_margins[:, c], atol=1e-9)
 
 
+def test_lazy_state_jacobian_and_margin_rows_near_the_floor(leg):
+    # the rows a term reads from the strided storage equal the whole ∂x/∂z; ∂margin/∂z is
+    # formed only below `near` and equals the full computation there, zero above
+    from linkfab.editing.terms.base import StateJacobian
+
+    pb = EditProblem(leg, spec_from_dict(_ALL_TERMS))
+    z = _z(pb, seed=2)
+    m = pb.simulate(z, derivatives=True)
+    Jx = StateJacobian(m.jacobian, pb.free, pb.V)
+    S = np.array([0, 7, 359, 7])
+    full = Jx.full()
+    assert full.shape == (360, len(leg.joint_names), 2, pb.V)
+    np.testing.assert_array_equal(Jx.rows(S, 7), full[S, 7])
+    np.testing.assert_array_equal(full[..., : pb.nf], m.jacobian[..., pb.free, :].reshape(
+        full.shape[:3] + (pb.nf,)))
+    xb = pb.design(z)
+    marg, dfull = triangle_margins(pb.scope, xb, m.positions, full)
+    near = float(np.quantile(marg, 0.1))
+    marg2, dnear = triangle_margins(pb.scope, xb, m.positions, StateJacobian(
+        m.jacobian, pb.free, pb.V), near)
+    low = marg < near
+    assert 0 < low.sum() < low.size
+    np.testing.assert_array_equal(marg2, marg)
+    np.testing.assert_allclose(dnear[low], dfull[low], rtol=0, atol=1e-12)
+    assert not np.any(dnear[~low])
+
+
+@pytest.mark.parametrize("design", ["jansen-leg", "chebyshev-lambda", "klann-walker"])
+def test_length_coordinates_round_trip_and_their_derivative(design):
+    # a free joint placed by a triangle is moved by its two link lengths (a nearly
+    # collinear plate's joint by its frame: the Chebyshev lambda's coupler point P)
+    from linkfab.editing.coords import LengthCoordinates
+
+    lk = linkfab.load(ROOT / "designs" / f"{design}.toml")
+    pb = EditProblem(lk, {"preserve": [{"joint": lk.motion.trace[0]}]})
+    C = LengthCoordinates(pb.scope)
+    kinds = {lk.joint_names[k]: kind for k, kind, *_ in C.steps}
+    if design == "chebyshev-lambda":
+        assert kinds["P"] == "rigid" and kinds["C"] == "lengths"
+    assert C.active and "lengths" in kinds.values()
+    z = pb.z_original
+    x = pb.design(z)
+    p = C.p_of(z, x)
+    np.testing.assert_allclose(C.z_of(p, x), z, rtol=0, atol=1e-10)
+    k = next(k for k, kind, *_ in C.steps if kind == "lengths")
+    a = 2 * int(np.flatnonzero(pb.free == k)[0])
+    i, j = next((st[2], st[3]) for st in C.steps if st[0] == k)
+    p2 = p.copy()
+    p2[a] += 0.5  # one link 0.5 mm longer: the other stays, the joint moves
+    x2 = pb.design(C.z_of(p2, x))
+    assert np.linalg.norm(x2[k] - x2[i]) == pytest.approx(np.linalg.norm(x[k] - x[i]) + 0.5)
+    assert np.linalg.norm(x2[k] - x2[j]) == pytest.approx(np.linalg.norm(x[k] - x[j]))
+    h = 1e-6
+    E = h * np.eye(len(p))
+    fd = ((C.z_of(p + E, x) - C.z_of(p - E, x)) / (2 * h)).T
+    np.testing.assert_allclose(C.dz(x), fd, rtol=0, atol=1e-6)
+
+
 def test_batched_residuals_and_broken_designs(leg):
     pb = EditProblem(leg, spec_from_dict(_ALL_TERMS))
     zs = np.stack([_z(pb, seed=s, sd=0.03) for s in range(4)])
@@ -472,7 +530,9 @@ def test_recovers_the_jansen_leg_from_perturbed_lengths(leg, foot, seed):
     g = linkfab.simulate(linkfab.loads(res.to_toml())).joint("G")  # the file, independently
     dist = np.linalg.norm(g - foot, axis=-1)
     assert np.mean(dist) <= 0.01 and np.max(dist) <= 0.01
-    assert res.iterations <= 60
+    # fewer simulates than scipy's least squares with forward differences needs for the
+    # same recovery (46–90 over pylinkage's 13 parameters, 64–351 over these 14)
+    assert res.iterations <= 13 and res.evaluations <= 13
 
 
 def test_recovery_with_the_frame_pivot_fixed_names_what_stopped_it(leg, foot):

@@ -234,12 +234,15 @@ def test_a_margin_above_the_bound_is_refused(tmp_path, capsys):
 
 
 def test_a_part_shorter_than_its_pin_holes_is_never_all_goals_met(tmp_path):
-    # 7 mm pins: parts need 2 × 7.2 = 14.4 mm; the crank is 15. A margin of 0.5 is reached
-    # (without the guard) only by shrinking the crank to about 9 mm.
+    # 7 mm pins: parts need 2 × 7.2 = 14.4 mm; the crank is 15. With only the crank pin A
+    # free, the margin rises as the crank shortens: the guard holds it at 14.4 mm, short of
+    # a margin of 0.5. (With every joint free the solver reaches 0.5 with every part
+    # longer than 16 mm, by moving F 79 mm.)
     leg = linkfab.load(
         _design(tmp_path, extra="\n[fabrication]\npin_diameter = 7.0\nbar_width = 10.0\n")
     )
-    res = edit(leg, {"preserve": [{"joint": "G", "tolerance": 1000.0}], "limits": {"margin": 0.5}})
+    preserve = [{"joint": "G", "tolerance": 1000.0}]
+    res = edit(leg, {"preserve": preserve, "limits": {"margin": 0.5, "free": ["A"]}})
     assert not res.met
     assert "part 'crank' (O-A)" in res.message and "14.4 mm" in res.message
     lengths = _part_lengths(res.linkage)

@@ -1,5 +1,7 @@
-"""linkfab synthesize: screening then the editor's refinement, on a small version of the
-bundled 11-point four-bar problem; the bundled specs read and bind; bad input exit 2."""
+"""linkfab synthesize: screening then the editor's refinement, and the adaptive search
+(evolution, minimax), on small versions of the bundled 11-point four-bar problem; the
+minimax distances and their derivatives; the bundled specs read and bind; bad input
+exit 2."""
 
 from __future__ import annotations
 
@@ -20,9 +22,19 @@ START = ROOT / "designs" / "fourbar-11pt-start.toml"
 SPEC = ROOT / "designs" / "specs" / "fourbar-11pt.toml"
 
 
-def _small(tmp_path: Path, count: int = 3000, best: int = 3) -> Path:
-    text = SPEC.read_text().replace("count = 100000", f"count = {count}").replace(
-        "best = 8", f"best = {best}").replace("chunk = 4096", "chunk = 1024")
+def _small(tmp_path: Path, count: int = 3000, best: int = 3, population: int = 0,
+           generations: int = 0, minimax: bool = False) -> Path:
+    """The bundled spec with fewer variants (at the design's 360 samples) and starts;
+    without the evolution and the minimax unless asked."""
+    text = SPEC.read_text()
+    for old, new in (("count = 20000", f"count = {count}"), ("best = 8", f"best = {best}"),
+                     ("chunk = 4096", "chunk = 1024"), ("population = 384",
+                     f"population = {population}"), ("generations = 40",
+                     f"generations = {generations}"), ("minimax = true",
+                     f"minimax = {str(minimax).lower()}")):
+        assert old in text
+        text = text.replace(old, new)
+    text = "\n".join(t for t in text.splitlines() if not t.startswith("samples = "))
     p = tmp_path / "small.toml"
     p.write_text(text)
     return p
@@ -88,3 +100,92 @@ def test_a_synthesis_needs_goals_to_refine(tmp_path, capsys):
         sweep_from_dict({"vary": [{"joint": "A", "x": [0, 1]}], "move": [{"joint": "A",
                          "to": [0, 0]}], "target": [{"joint": "P", "points": [[0, 0]]}]},
                         synthesis=True)
+
+
+def test_evolution_and_minimax_improve_on_the_screening(tmp_path):
+    lk = linkfab.load(START)
+    spec = read_sweep(_small(tmp_path, 3000, 3, 64, 8, True), synthesis=True)
+    assert (spec.refine_population, spec.refine_generations, spec.refine_minimax) == (64, 8, True)
+    res = synthesize(lk, spec, progress=False)
+    assert set(res.times) == {"screen", "evolve", "polish", "refine", "choose"}
+    assert res.counts["evolved"] == 64 * 8 and res.counts["evolve_calls"] == 8
+    assert res.counts["polished"] == 3 * 16 and res.counts["polish_jacobians"] > 0
+    pts = np.array(spec.edit.targets[0].points)
+    screened_best = float(res.screened.score[0])  # the screening's best, its largest distance
+    starts = {c.variant: c for c in res.candidates if c.origin != "refined"}
+    refined = {c.variant: c for c in res.candidates if c.origin == "refined"}
+    assert len(starts) == 3 and set(refined) == set(starts)  # the 3 best after the minimax
+    for v, c in refined.items():  # the minimax only ever improves a start
+        assert c.target_errors[0] < starts[v].target_errors[0]
+    assert res.best.origin == "refined"
+    assert res.best.target_errors[0] < 0.5 * screened_best
+    new = linkfab.loads(res.best.text, source=str(START))
+    m = linkfab.simulate(new)
+    err = point_distance(m.joint("P")[None], pts, "max")[0]
+    assert err == pytest.approx(res.best.target_errors[0], abs=1e-9)
+    assert float(np.min(m.margin)) >= 0.01
+    o, b = new.initial[new.joint_index("O")], new.initial[new.joint_index("B")]
+    assert np.all(np.abs(o - [-70, -70]) <= 10.0) and np.all(np.abs(b - [70, -70]) <= 10.0)
+    assert "minimax" in res.best.text and "evolved" in res.summary()
+
+
+def test_evolution_keeps_its_best_and_its_ranges():
+    lk = linkfab.load(START)
+    spec = read_sweep(SPEC, synthesis=True)
+    bound = bind(spec, lk)
+    from linkfab.synthesis.evolve import evolve
+    from linkfab.synthesis.screen import screen, screen_values
+
+    c = screen(bound, 0, 2048)
+    order = np.argsort(np.where(c.kept, c.score, np.inf))[:32]
+    ev = evolve(bound, c.values[order], c.score[order], 6, seed=3)
+    assert ev.evaluated == 32 * 6 and ev.calls == 6
+    assert ev.score[0] <= c.score[order][0] and np.all(np.diff(ev.score) >= 0)
+    assert np.all(ev.values >= bound.lo) and np.all(ev.values <= bound.hi)
+    again = screen_values(bound, ev.values[:4]).score  # the scores are the designs'
+    np.testing.assert_allclose(again, ev.score[:4], rtol=0, atol=1e-12)
+    ev2 = evolve(bound, c.values[order], c.score[order], 6, seed=3)
+    np.testing.assert_array_equal(ev2.values, ev.values)  # seeded: the same population
+
+
+def test_minimax_distances_and_their_derivatives():
+    from linkfab.synthesis import minimax as mm
+
+    lk = linkfab.load(START)
+    spec = read_sweep(SPEC, synthesis=True)
+    q = np.array(spec.edit.targets[0].points)
+    P = lk.joint_index("P")
+    cols = np.array([(lk.joint_index(j), a) for j in "OBACP" for a in (0, 1)])
+    pb = mm.Problem(lk, ((P, q),), cols, np.full(10, -np.inf), np.full(10, np.inf), 0.01,
+                    (5.0, 300.0))
+    z = pb.variables(lk.initial[None])
+    m = linkfab.simulate(lk)
+    d = mm.distances(m.joint("P")[None], q)[0]  # the two segments at the closest sample
+    full = point_distance(m.joint("P")[None], q, "max")[0]  # every segment
+    assert d.max() == pytest.approx(full, abs=1e-12)
+    d0, G, ok = mm._linearize(pb, z)
+    assert ok[0]
+    h = 1e-6
+    zs = z + h * np.eye(10)
+    dp = mm._all_distances(pb, linkfab.simulate(lk, initial=pb.designs(zs)).positions)
+    zs = z - h * np.eye(10)
+    dm = mm._all_distances(pb, linkfab.simulate(lk, initial=pb.designs(zs)).positions)
+    np.testing.assert_allclose(G[0], ((dp - dm) / (2 * h)).T, atol=1e-5)
+    z1, best, jac, calls = mm.refine(pb, z, stages=(4.0, 64.0), iterations=6)
+    assert best[0] < 0.7 * full and jac >= 2 and calls >= 2  # 126 -> 76 mm in 12 steps
+    assert mm.largest(pb, pb.designs(z1))[0] == pytest.approx(best[0], abs=1e-12)
+
+
+@pytest.mark.parametrize(("refine", "words"), [
+    ({"generations": 5}, "needs a population of at least 4"),
+    ({"minimax": "yes"}, "minimax must be true or false"),
+])
+def test_bad_adaptive_settings_are_refused(refine, words):
+    data = {"vary": [{"joint": "A", "x": [0, 1]}], "refine": refine,
+            "target": [{"joint": "P", "points": [[0, 0]]}]}
+    with pytest.raises(linkfab.DesignError, match=words):
+        sweep_from_dict(data, synthesis=True)
+    at = {"vary": [{"joint": "A", "x": [0, 1]}], "refine": {"minimax": True},
+          "target": [{"joint": "P", "points": [[0, 0]], "samples": [0]}]}
+    with pytest.raises(linkfab.DesignError, match="minimax needs a"):
+        sweep_from_dict(at, synthesis=True)

@@ -27,7 +27,7 @@ HOLD = 0.2  # a term holds a goal back when it takes this share of the goal's de
 
 @dataclass(frozen=True)
 class Ending:
-    """How the least squares ended: scipy's `status` of the round kept (0: out of
+    """How the least squares ended: the solver's `status` of the round kept (0: out of
     evaluations) and why the rounds stopped ("met", "stalled", "blocked", "rounds")."""
 
     status: int = 1

@@ -3,9 +3,11 @@ derivatives ∂x/∂x̄ of `simulate(derivatives=True)`.
 
 The user states what should change (trace targets, joint moves, an enclosure) and what
 must stay (preserved paths, limits). `edit` optimises the free joint positions by
-Gauss–Newton (scipy's trust-region `least_squares` with the analytic Jacobian) and never
-accepts a broken design: a candidate whose cycle locks up, or whose margin 1 − |t| falls
-to the floor at any sample, evaluates to NaN and the trust region shrinks.
+Levenberg–Marquardt with the analytic Jacobian (several dampings at once, over the joint
+coordinates and over the link lengths, in one batched simulate) and never accepts a
+broken design: a candidate whose cycle locks up, or whose margin 1 − |t| falls to the
+floor at any sample, evaluates to NaN and is refused; it stops one step past the first
+design that meets every goal.
 
 The modules of `linkfab.editing`, in the order an edit runs:
 
@@ -14,6 +16,7 @@ The modules of `linkfab.editing`, in the order an edit runs:
     parts      the part-length guard
     terms      one class per term kind: residual, Jacobian, measure
     problem    EditProblem: the terms assembled into one least-squares problem
+    coords     the link-length coordinates of the free joints (the second step set)
     solver     edit: drags by homotopy, least squares, continuation rounds
     diagnosis  what stopped an edit short: the margin, a part, a term or a limit
     result     EditReport, EditResult (summary, to_dict, to_toml)

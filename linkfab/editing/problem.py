@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from linkfab.editing.coords import LengthCoordinates
 from linkfab.editing.parts import PART_TOLERANCE
 from linkfab.editing.result import EditReport
 from linkfab.editing.scope import Scope
@@ -57,6 +58,7 @@ class EditProblem:
         self.weight = {b.name: 1.0 for b in self.blocks}
         self.shift = {b.name: np.zeros(b.count) for b in self.blocks if b.constraint}
         self.z_original = self.variables(linkage.initial)
+        self._coords = LengthCoordinates(self.scope)
 
     # -- what the scope holds ---------------------------------------------------------
     linkage = property(lambda self: self.scope.linkage)
@@ -75,6 +77,11 @@ class EditProblem:
     min_part = property(lambda self: self.scope.guard.min_part)
 
     # -- variables ----------------------------------------------------------------------
+    def coordinates(self) -> LengthCoordinates:
+        """The link-length coordinates of the free joints (the solver's second set of
+        step directions)."""
+        return self._coords
+
     def variables(self, xbar: np.ndarray) -> np.ndarray:
         """z (V,) for the design x̄ (J, 2); a shrinking box starts as the motion's box."""
         z = np.asarray(xbar, float)[self.scope.free].reshape(-1)
@@ -118,6 +125,49 @@ class EditProblem:
         _, r, Jr, _ = self._assemble(z, self.simulate(z, derivatives=True), True)
         return r, Jr
 
+    def linearize(self, z: np.ndarray, m: Motion | None = None):
+        """(evaluation, residuals (R,), Jacobian (R, V), {block: value}) at a single z, from
+        one simulate with derivatives (or `m`, a motion of z with derivatives). At the
+        original design the scope's reference motion is used: no simulate at all."""
+        z = np.asarray(z, float)
+        if m is None:
+            m = self._reference_at(z)
+        return self._assemble(z, self.simulate(z, derivatives=True) if m is None else m, True)
+
+    def _reference_at(self, z: np.ndarray) -> Motion | None:
+        """The reference motion if z (V,) is the original design, else None."""
+        if self.fraction != 0.0 and len(self.moved):
+            return None
+        xbar = self.design(z)
+        return self.reference if np.array_equal(xbar, self.linkage.initial) else None
+
+    def goals_met(self, ev, values: Mapping[str, np.ndarray]) -> bool:
+        """Whether every goal but a drag is met at the single design of `ev` (the values
+        of its blocks from `linearize`): the solver may stop there."""
+        for b in self.blocks:
+            if b.kind in ("barrier", "regularization"):
+                continue
+            t = b.measure(ev, values[b.name], 0.0)
+            if t.goal and not t.met:
+                return False
+        for c in self.checks:
+            if c.kind != "move":
+                t = c.measure(ev, np.empty(0), 0.0)
+                if t.goal and not t.met:
+                    return False
+        return True
+
+    def near(self) -> float:
+        """The margin below which the barrier or the margin limit act (their rows are zero
+        above it, so ∂margin/∂z is only formed below it)."""
+        out = -math.inf
+        for b in self.blocks:
+            if b.kind == "barrier":
+                out = max(out, b.floor + b.band)
+            elif b.kind == "margin":
+                out = max(out, b.limit + float(np.max(self.shift[b.name], initial=0.0)))
+        return out
+
     def constraints(self, z: np.ndarray, m: Motion | None = None) -> dict[str, np.ndarray]:
         """The constraint values g (≤ 0 when met) of each constraint block at a single z."""
         z = np.asarray(z, float)
@@ -150,7 +200,7 @@ class EditProblem:
         Jr = np.empty((self.R, self.V)) if jac else None
         values = {}
         with np.errstate(invalid="ignore", divide="ignore"):
-            ev = Evaluation.of(self.scope, z, xbar, m, jac)
+            ev = Evaluation.of(self.scope, z, xbar, m, jac, self.near() if jac else math.inf)
             for b in self.blocks:
                 v, dv = b.residual(ev)
                 values[b.name] = v

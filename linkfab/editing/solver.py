@@ -1,5 +1,5 @@
-"""The edit's solver: joint drags by homotopy, then trust-region least squares with the
-exact Jacobian and continuation rounds, and the edited design it ends with.
+"""The edit's solver: joint drags by homotopy, then Levenberg–Marquardt with the exact
+Jacobian and continuation rounds, and the edited design it ends with.
 
     spec → EditProblem → drags by homotopy → least squares, then continuation rounds
     (augmented Lagrangian for the constraints, heavier weights for unmet goals)
@@ -9,6 +9,7 @@ exact Jacobian and continuation rounds, and the edited design it ends with.
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,7 +17,7 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from linkfab.editing.diagnosis import Ending, blocked, held_back, limit_stops
 from linkfab.editing.parts import DECIMALS
@@ -54,9 +55,9 @@ def edit(
         linkage: the design to edit (its cycle must complete).
         spec: an EditSpec, the edit-file structure as a dict, or an edit file path.
         jacobian: "analytic" (the exact state derivatives), or for benchmarks and checks
-            "2-point" (scipy's forward differences, one simulate per variable) or
+            "2-point" (forward differences as scipy's, one simulate per variable) or
             "batched-fd" (the same forward differences, all V + 1 designs in one
-            batched simulate).
+            batched simulate); the same solver with each.
     Returns:
         The EditResult; `met` tells whether every goal was reached.
     Raises:
@@ -75,14 +76,22 @@ def edit(
         return _finish(pb, cur, z, stop, before, counts, ending)
 
 
-def one_blas_thread() -> threadpool_limits:
+def one_blas_thread():
     """A context that limits BLAS/LAPACK to one thread.
 
     The edit's matrices are small (about 2000 × 16): threaded BLAS only adds overhead,
     and on a busy machine its spinning threads make an edit 2–20× slower. Hold this
-    around `EditProblem.step` calls in an interactive editor as well.
+    around `EditProblem.step` calls in an interactive editor as well. The libraries are
+    looked up again only when modules were imported since the last look-up (threadpoolctl's
+    look-up takes 0.3 ms, a tenth of an edit).
     """
-    return threadpool_limits(limits=1, user_api="blas")
+    global _CONTROLLER
+    if _CONTROLLER is None or _CONTROLLER[0] != len(sys.modules):
+        _CONTROLLER = (len(sys.modules), ThreadpoolController())
+    return _CONTROLLER[1].limit(limits=1, user_api="blas")
+
+
+_CONTROLLER: tuple[int, ThreadpoolController] | None = None
 
 
 def _drag(
@@ -202,43 +211,208 @@ def _shortfall(terms: tuple[Measure, ...]) -> float:
     return out
 
 
+LADDER = np.array([0.003, 0.03, 0.3, 3.0])  # damping of the trial steps, × λ
+LAMBDA0 = 0.1  # the first λ, relative to diag(JᵀJ) (× LADDER: 3e-4 … 0.3)
+LAMBDA_MAX = 1e10  # no trial step gains even this damped: a minimum
+FTOL = 1e-10  # stop when a step gains less than this fraction of the cost
+XTOL = 1e-10  # or moves z less than this (relative)
+GTOL = 1e-12  # or the gradient is this small
+FAST_RHO = 0.75  # a least damped step that gained this share of its model's prediction:
+# the next iteration tries that step alone, with derivatives (one simulate, not two)
+
+
 def _solve(
     pb: EditProblem, z: np.ndarray, max_nfev: int, jacobian: str, counts: Counts
 ) -> tuple[np.ndarray, int]:
-    """Trust-region least squares from z; broken candidates are NaN and shrink the region.
+    """Levenberg–Marquardt from z with the exact Jacobian; broken candidates are refused.
 
-    The variable is the step u = z' − z, so that scipy's first trust region is |u| ≤ 1
-    (mm), not |z| (about 150 mm for the Jansen leg: a first step that far lands in
-    another valley of the objective).
+    Each iteration forms the damped Gauss–Newton steps for the 4 dampings λ·LADDER, over
+    the joints (z + δ) and over the link lengths (`LengthCoordinates`: p + δ mapped back
+    to z), evaluates those 8 designs in one batched simulate, and moves to the cheapest
+    if it lowers the cost; then one simulate with derivatives there gives the next
+    residuals and Jacobian. λ follows the damping taken (×100 when none gains). After a
+    least damped step that gained as its model predicted (FAST_RHO), the next iteration
+    first tries that step alone, evaluated with derivatives at once: near the solution
+    one simulate per iteration. The first
+    λ keeps the first steps short (a full Gauss–Newton step from a ±5 % start can land in
+    another branch of the linkage). It stops at the evaluation budget (status 0), when a
+    step gains less than FTOL (2), moves less than XTOL (3) or the gradient vanishes (1),
+    or one step past the first design on its way that meets every goal but a drag with no
+    constraint pressing (4): that step takes the goals inside their tolerances, not on
+    their edge; going on would only move the joints further from the design the edit
+    started from. (A constraint that presses, like a shrinking enclosure, holds the
+    solution on its edge: then it converges as by the tolerances.)
 
     Returns:
-        (z', scipy's status: 0 when it used all `max_nfev` evaluations).
+        (z', status: 0 when it used all `max_nfev` simulates).
     """
-    from scipy.optimize import least_squares  # lazy: scipy.optimize takes 0.25 s to import
-
-    if pb.V == 0 or not np.all(np.isfinite(pb.residuals(z))):
+    if pb.V == 0:
         return z, 1
-    jac: Any = {
-        "analytic": lambda u: pb.jacobian(z + u),
-        "2-point": "2-point",  # scipy: one simulate per variable
-        "batched-fd": lambda u: pb.fd_jacobian(z + u, central=False),  # V + 1 designs, one simulate
-    }[jacobian]
-    sol = least_squares(
-        lambda u: pb.residuals(z + u),
-        np.zeros_like(z),
-        jac=jac,
-        method="trf",
-        tr_solver="exact",
-        ftol=1e-12,
-        xtol=1e-12,
-        gtol=1e-12,
-        max_nfev=max_nfev,
+    lin = _Linearization(pb, jacobian, counts)
+    r, J, met = lin.at(z)
+    if r is None:
+        return z, 1
+    if met and not _pressing(pb, r):  # already there (a polished start, a later round)
+        return z, 4
+    coords = pb.coordinates()
+    c, lam, status, was_met, fast = 0.5 * float(r @ r), LAMBDA0, 1, False, None
+    L = len(LADDER)
+    while True:
+        if lin.calls >= max_nfev:
+            status = 0
+            break
+        g = J.T @ r
+        if float(np.max(np.abs(g))) <= GTOL:
+            status = 1
+            break
+        x = pb.design(z)
+        step = None
+        if fast is not None:  # the model predicts well: the least damped step alone
+            cand, pred = _candidates(J, r, lam, z, x, coords, fast)
+            out = lin.at(cand[0]) if np.all(np.isfinite(cand[0])) else (None, None, False)
+            if out[0] is not None and 0.5 * float(out[0] @ out[0]) < c:
+                lam = max(lam * LADDER[0], 1e-12)
+                step = (cand[0], out, fast, pred[0])
+            fast = None
+        if step is None:
+            cand, pred = _candidates(J, r, lam, z, x, coords)
+            cost = pb.cost(cand)
+            counts.evaluations += 1
+            lin.calls += 1
+            b = int(np.argmin(cost))
+            if not cost[b] < c:
+                lam *= 100.0
+                if lam > LAMBDA_MAX:
+                    status = 2
+                    break
+                continue
+            lam = max(lam * LADDER[b % L], 1e-12)
+            out = lin.at(cand[b])
+            if out[0] is None:  # pragma: no cover (the same design evaluated twice)
+                lam *= 100.0
+                continue
+            step = (cand[b], out, b // L if b % L == 0 else None, pred[b])
+        z_new, (r_new, J_new, met), space, predicted = step
+        c_new = 0.5 * float(r_new @ r_new)
+        gain = (c - c_new) / c if c > 0 else 0.0
+        if space is not None and predicted > 0 and (c - c_new) > FAST_RHO * predicted:
+            fast = space
+        small = float(np.linalg.norm(z_new - z)) <= XTOL * (XTOL + float(np.linalg.norm(z)))
+        z, r, J, c = z_new, r_new, J_new, c_new
+        if gain < FTOL:
+            status = 2
+            break
+        if small:
+            status = 3
+            break
+        met = met and not _pressing(pb, r)
+        if met and was_met:  # one step past the first design that meets every goal
+            status = 4
+            break
+        was_met = met
+    return z, status
+
+
+def _pressing(pb: EditProblem, r: np.ndarray) -> bool:
+    """Whether a constraint block (enclosure, bar lengths, margin) has a row > 0 at the
+    design of the residuals r: it still presses on the solution."""
+    return any(b.constraint and np.any(r[b.rows] > 0) for b in pb.blocks)
+
+
+def _candidates(
+    J: np.ndarray, r: np.ndarray, lam: float, z: np.ndarray, x: np.ndarray, coords,
+    only: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The trial designs (S, V) and the reductions of ½|r|² their Gauss–Newton models
+    predict (S,): the damped steps λ·LADDER over z, then over the link lengths when any
+    free joint has them (JᵀJ and Jᵀr carried over: TᵀJᵀJT, TᵀJᵀr); a row whose lengths
+    do not close a triangle is z itself (no gain: never taken). `only` (0: z, 1: the
+    lengths): the least damped step of that set alone."""
+    A, g = J.T @ J, J.T @ r
+    sets = [(A, g, None)]
+    if coords.active:
+        T = coords.dz(x)
+        sets.append((T.T @ A @ T, T.T @ g, T))
+    out, pred = [], []
+    for k, (Ak, gk, T) in enumerate(sets):
+        if only is not None and k != only:
+            continue
+        d = _damped(Ak, gk, lam, 1 if only is not None else None)
+        pred.append(-(d @ gk + 0.5 * np.einsum("sv,vw,sw->s", d, Ak, d)))
+        out.append(z + d if T is None else coords.z_of(coords.p_of(z, x) + d, x))
+    cand = np.concatenate(out)
+    cand = np.where(np.isfinite(cand).all(axis=-1, keepdims=True), cand, z)
+    return cand, np.concatenate(pred)
+
+
+def _damped(A: np.ndarray, g: np.ndarray, lam: float, first: int | None = None) -> np.ndarray:
+    """The steps δ solving (A + λ·s·diag A) δ = −g for s in LADDER (its `first` only),
+    (S, V)."""
+    s = LADDER if first is None else LADDER[:first]
+    d = np.maximum(A.diagonal(), 1e-12 * max(float(A.diagonal().max()), 1e-300))
+    M = A[None] + (lam * s)[:, None, None] * (d * np.eye(len(d)))[None]
+    return np.linalg.solve(M, -np.broadcast_to(g, (len(s), len(g)))[..., None])[..., 0]
+
+
+class _Linearization:
+    """Residuals, Jacobian and whether the goals are met at a design, by the Jacobian
+    kind of the edit; `calls` counts its simulates (the evaluation budget)."""
+
+    def __init__(self, pb: EditProblem, jacobian: str, counts: Counts):
+        self.pb, self.kind, self.counts, self.calls = pb, jacobian, counts, 0
+
+    def at(self, z: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None, bool]:
+        """(r, J, goals met) at z; (None, None, False) where the design is broken."""
+        pb = self.pb
+        if self.kind == "analytic":
+            m = pb._reference_at(z)
+            if m is None:
+                m = pb.simulate(z, derivatives=True)
+                self.calls += 1
+                self.counts.jacobians += 1
+            ev, r, J, values = pb.linearize(z, m)
+        else:
+            m = self._fd_motion(z)
+            ev, r, _, values = pb._assemble(z, m, False)
+            J = ((self.rows - r) / self.h[:, None]).T
+        if not np.all(np.isfinite(r)):
+            return None, None, False
+        return r, J, pb.goals_met(ev, values)
+
+    def _fd_motion(self, z: np.ndarray) -> Motion:
+        """The motion of z itself; the residuals of the forward-difference designs z + h_v
+        e_v go to `rows` (V, R), their steps to `h`."""
+        pb = self.pb
+        step = np.sqrt(np.finfo(float).eps) * np.maximum(1.0, np.abs(z))
+        self.h = step
+        pts = z + np.diag(step)
+        if self.kind == "batched-fd":  # all V + 1 designs in one simulate
+            mb = pb.simulate(np.concatenate([pts, z[None]]))
+            self.rows = pb._assemble(pts, _pick(mb, slice(0, -1)), False)[1]
+            m = _pick(mb, -1)
+            self.calls += 1
+            self.counts.evaluations += 1
+        else:  # one simulate per design, as scipy's "2-point"
+            self.rows = np.stack([pb.residuals(p) for p in pts])
+            m = pb.simulate(z)
+            self.calls += len(pts) + 1
+            self.counts.evaluations += len(pts) + 1
+        self.counts.jacobians += 1
+        return m
+
+
+def _pick(m: Motion, i) -> Motion:
+    """Design(s) `i` of the batched motion `m` (without derivatives)."""
+    return Motion(
+        positions=m.positions[i],
+        angles=m.angles[i],
+        joint_names=m.joint_names,
+        valid=m.valid[i],
+        margin=m.margin[i],
+        triangle_joints=m.triangle_joints,
+        t2=None if m.t2 is None else m.t2[i],
+        closing=m.closing,
     )
-    counts.evaluations += int(sol.nfev)
-    counts.jacobians += int(sol.njev or 0)
-    if not np.all(np.isfinite(pb.residuals(z + sol.x))):  # pragma: no cover (trf keeps x finite)
-        return z, int(sol.status)
-    return z + sol.x, int(sol.status)
 
 
 def _finish(

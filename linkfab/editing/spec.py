@@ -4,6 +4,7 @@ Structure and values are checked here; joint names are checked by `edit.edit`.""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -153,13 +154,18 @@ def _target(err: ErrorAt, t: Mapping, i: int) -> Target:
     pts = t.get("points")
     if not isinstance(pts, list) or not pts:
         err(f"{where}: 'points' must be a non-empty list of [x, y]")
-    points = tuple(_point(err, p, f"{where} points[{a}]") for a, p in enumerate(pts))
+    points = _plain_points(pts)
+    if points is None:  # one of them is not a plain [x, y]: say which
+        points = tuple(_point(err, p, f"{where} points[{a}]") for a, p in enumerate(pts))
     samples = None
     if "samples" in t:
         s = t["samples"]
         if not isinstance(s, list) or len(s) != len(points):
             err(f"{where}: 'samples' must list one sample index per point ({len(points)})")
-        samples = tuple(_index(err, v, f"{where} samples[{a}]") for a, v in enumerate(s))
+        if all(type(v) is int and v >= 0 for v in s):
+            samples = tuple(s)
+        else:
+            samples = tuple(_index(err, v, f"{where} samples[{a}]") for a, v in enumerate(s))
     weight = _positive(err, t.get("weight", 1.0), f"{where} weight")
     tol = _positive(err, t.get("tolerance", DEFAULT_TARGET_TOLERANCE), f"{where} tolerance")
     return Target(joint, points, samples, weight, tol)
@@ -288,6 +294,24 @@ def _index(err: ErrorAt, v: Any, what: str) -> int:
     if isinstance(v, bool) or not isinstance(v, int) or v < 0:
         err(f"{what} must be a sample index (an integer >= 0), got {v!r}")
     return int(v)
+
+
+def _plain_points(pts: list) -> tuple[tuple[float, float], ...] | None:
+    """The points if every one is a list of two finite ints or floats, else None: the fast
+    path for a target of thousands of points (one message string per point was most of
+    an edit's set-up)."""
+    out = []
+    for p in pts:
+        if type(p) is not list or len(p) != 2:
+            return None
+        x, y = p
+        if type(x) not in (int, float) or type(y) not in (int, float):
+            return None
+        x, y = float(x), float(y)
+        if not (math.isfinite(x) and math.isfinite(y)):
+            return None
+        out.append((x, y))
+    return tuple(out)
 
 
 def _point(err: ErrorAt, v: Any, what: str) -> tuple[float, float]:

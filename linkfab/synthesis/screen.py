@@ -79,8 +79,14 @@ class Chunk:
 
 def screen(bound: Bound, start: int, stop: int) -> Chunk:
     """Evaluate variants start..stop−1 of `bound` (one batched simulate)."""
+    return screen_values(bound, variant_values(bound, start, stop), start, stop)
+
+
+def screen_values(bound: Bound, values: np.ndarray, start: int = -1,
+                  stop: int = -1) -> Chunk:
+    """Evaluate the designs with varied coordinates `values` (b, V), one batched
+    simulate (variants start..stop−1 of a screening, or any others: −1)."""
     spec, lk = bound.spec, bound.linkage
-    values = variant_values(bound, start, stop)
     X = designs(bound, values)
     m = simulate(lk, initial=X, samples=spec.samples, strict=False)
     ok = m.valid.all(axis=-1)

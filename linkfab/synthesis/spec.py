@@ -40,7 +40,7 @@ _SWEEP_KEYS = {"method", "count", "seed", "steps", "samples", "margin", "keep", 
 _VARY_KEYS = {"joint", "x", "y", "dx", "dy", "steps"}
 _OBJECTIVE_KEYS = {"kind", "joint", "joints", "points", "closed", "measure", "goal",
                    "target", "weight"}
-_REFINE_KEYS = {"best", "within"}
+_REFINE_KEYS = {"best", "within", "population", "generations", "minimax"}
 _EDIT_KEYS = {"target", "preserve", "move", "enclosure", "limits", "solver"}
 _TOP_SWEEP = {"sweep", "vary", "objective"}
 _TOP_SYNTH = _TOP_SWEEP | {"refine"} | _EDIT_KEYS
@@ -116,6 +116,11 @@ class SweepSpec:
         edit: the refinement's edit tables (synthesis only), refine_best: how many of the
             best screened variants are refined; refine_within: joints whose [[vary]]
             ranges bound the refined designs too (a result outside is refused).
+        refine_population, refine_generations: the adaptive search after the screening
+            (`evolve`): this many of the best screened variants evolved for this many
+            generations (0: none).
+        refine_minimax: refine the starts by the largest distance of each target's
+            points from its path (`minimax`) before the editor.
     """
 
     vary: tuple[Vary, ...]
@@ -133,6 +138,9 @@ class SweepSpec:
     refine_best: int = 4
     refine_within: tuple[str, ...] = ()
     source: str = "<dict>"
+    refine_population: int = 0
+    refine_generations: int = 0
+    refine_minimax: bool = False
 
 
 def read_sweep(path: str | Path, synthesis: bool = False) -> SweepSpec:
@@ -182,6 +190,8 @@ def sweep_from_dict(data: Mapping[str, Any], source: str = "<dict>",
     objectives = tuple(_objective(err, o, i)
                        for i, o in enumerate(_array(err, data, "objective")))
     edit, best, within = None, 4, ()
+    population = generations = 0
+    minimax = False
     if synthesis:
         edit_part = {k: data[k] for k in _EDIT_KEYS if k in data}
         if not (edit_part.get("target") or edit_part.get("preserve") or
@@ -203,6 +213,16 @@ def sweep_from_dict(data: Mapping[str, Any], source: str = "<dict>",
         if missing:
             err(f"[refine] within: joint '{missing[0]}' has no [[vary]] range")
         within = tuple(within)
+        population = _int(err, rf.get("population", 0), "[refine] population", 0)
+        generations = _int(err, rf.get("generations", 0), "[refine] generations", 0)
+        if generations and population < 4:
+            err(f"[refine] generations needs a population of at least 4, got {population}")
+        minimax = rf.get("minimax", False)
+        if not isinstance(minimax, bool):
+            err(f"[refine] minimax must be true or false, got {minimax!r}")
+        if minimax and not any(t.samples is None for t in edit.targets):
+            err("[refine] minimax needs a [[target]] without samples (each point bound to "
+                "its closest point of the path)")
         if not objectives:  # score the screening by the refinement's targets
             objectives = tuple(
                 Objective("points", t.joint, points=t.points, measure="max")
@@ -211,7 +231,8 @@ def sweep_from_dict(data: Mapping[str, Any], source: str = "<dict>",
         err("no [[objective]]: give at least one (curve, points, stride, step_height, "
             "flatness, area, margin)")
     return SweepSpec(vary, objectives, method, count, seed, steps, samples, margin, lengths,
-                     keep, chunk, edit, best, within, source)
+                     keep, chunk, edit, best, within, source, population, generations,
+                     minimax)
 
 
 def _array(err: ErrorAt, data: Mapping, key: str) -> list:

@@ -4,13 +4,14 @@ time of one Gauss–Newton iteration on the Jansen leg at 360 samples.
 
 Run:  python tests/bench/bench_edit.py [--repeat N]
 
-Peers, all with scipy's trust-region least_squares and the same continuation:
+Peers, all with the editor's Levenberg–Marquardt solver and the same continuation:
   analytic     one simulate with derivatives per Jacobian
-  2-point      scipy's forward differences: one simulate per variable (V + the base
-               point scipy already has), each design separately
+  2-point      forward differences as scipy's "2-point": one simulate per variable and
+               one for the base point, each design separately
   batched-fd   the same forward differences, all V + 1 designs in ONE batched simulate
                (linkfab evaluates designs along leading batch dimensions)
-Reported: wall time of the whole edit (best of N), residual evaluations and Jacobians,
+Reported: wall time of the whole edit (best of N), simulate calls (without
+derivatives: "evaluations") and Jacobians,
 the result's goal values, and the ratios FD / analytic; then one Jacobian alone, and one
 Gauss–Newton iteration (`EditProblem.step`: residuals, exact Jacobian, damped normal
 equations, a line search over 6 step lengths in one batched simulate). Timings are wall

@@ -5,33 +5,40 @@ frame pivot B scaled by factors from [0.95, 1.05], the leg re-assembled on its b
 one edit each: a [[target]] for G at all 360 samples of the holy-numbers path, tolerance
 0.01 mm, with [limits] free = A..G (B must move back: the original is the exact solution).
 
-Measured in the same run, from the same starts and over the same 14 coordinates:
-  edit    `linkfab.edit` (analytic Jacobians, barrier, continuation); it stops once every
-          point is within 0.01 mm, so its wall time bounds its time to a mean of 0.01 mm
-  peer    plain scipy `least_squares` (trf) on the residual G(x̄) − target from linkfab's
-          own `simulate`, with forward differences (one simulate per variable, like
-          scipy's "2-point"); time, evaluations and Jacobians until the mean distance
-          first reaches 0.01 mm
+Measured in the same run, from the same starts:
+  edit    `linkfab.edit` over the 14 coordinates of A..G (analytic Jacobians, barrier,
+          continuation); it stops one step past the first design that meets every goal
+          (each point within 0.01 mm); reported: time, simulates and simulates with derivatives until
+          a design within a mean of 0.01 mm (the clock is read at each simulate, so it
+          counts the set-up), and the whole edit
+  pylk    plain scipy `least_squares` (trf, forward differences) over pylinkage's
+          simulation (`step_fast`) of the leg's 11 lengths and B (13 parameters; one
+          Jacobian = 13 more simulations): the issue's peer; time, evaluations and
+          Jacobians until the mean distance first reaches 0.01 mm
+  peer    the same least squares on G(x̄) − target from linkfab's own `simulate`, over
+          the editor's 14 coordinates (one simulate per variable, like scipy's "2-point")
 Then the same starts with the default free joints (B fixed on the frame): no exact
 solution exists over the other joints, both solvers stop at the same mean distance, and
 the editor says what stopped it.
 
+The editor (issue #15): Levenberg–Marquardt with the exact Jacobian, 4 dampings at once
+over the joint coordinates and over the link lengths (`linkfab.editing.coords`), the 8
+trial designs in one batched simulate, then one simulate with derivatives at the best;
+∂x/∂z read lazily for the target joint's rows only, the margin derivatives formed only
+near the floor, the reference motion reused at the start, a least damped step that
+its model predicted well tried alone next (one simulate), and a stop one step past the
+first design that meets every goal. Before (scipy's trust-region least squares):
+0.019–0.099 s to 0.01 mm, up to 33 simulates + 26 with derivatives (seed 6), against
+0.011–0.030 s for the pylinkage peer.
+
 What stopped the recovery short (issue #15, item 0), measured before the fix: with the
 default free joints the frame pivot B, on the fixed frame, may not move, so the exact
 solution (B back at (-38, -7.8)) is outside the variables. The editor ended at 0.43,
-0.038, 0.30, 0.20, 0.055 mm mean distance (seeds 0, 1, 6, 8, 12) in three rounds, each
-least squares ending on ftol (status 2) with at most 2 rejected (broken) evaluations,
-the barrier inactive (margin 0.042 against its band edge 0.020 for seed 0) and the
-regularization at 5.6e-5 of cost against the target's 0.119; weighting the target 10x
-and 100x left it where it was. Plain scipy least squares over the same 12 coordinates,
-without barrier or regularization, stops at the same distances (0.4294 mm for seed 0,
-gradient 3e-5), also from the original joint positions: a true minimum over the free
-joints, not the barrier, the regularization, step rejection or the tolerances. With B
-free every start reached 0.01 mm (35 of 35 seeds) but slowly on some (up to 72
-Jacobians): the first trust region was |z| (about 150 mm), a first step of 60 mm, and
-the −log barrier's kink at its band edge made the solver crawl along the edge. Now the
-editor steps from a 1 mm trust region with a smooth barrier (at most 33 Jacobians on the
-35 seeds) and, where it cannot reach a goal, says which term or limit holds it.
+0.038, 0.30, 0.20, 0.055 mm mean distance (seeds 0, 1, 6, 8, 12) in three rounds: a
+true minimum over the free joints (plain least squares over the same 12 coordinates,
+without barrier or regularization, stops at the same distances), not the barrier, the
+regularization, step rejection or the tolerances. With B free every start reaches
+0.01 mm.
 
 Run:  python tests/bench/bench_edit_recovery.py [--repeat N]
 Timings are wall clock (best of N): run it on a quiet machine.
@@ -52,6 +59,7 @@ from scipy.optimize import least_squares
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT / "tests" / "bench"))
 
 from test_edit import RECOVERY_SEEDS, jansen_perturbed
 
@@ -178,34 +186,54 @@ def main() -> None:
     foot = linkfab.simulate(leg).joint("G")
     starts = [jansen_perturbed(leg, s) for s in RECOVERY_SEEDS]
     edit(starts[0], {"target": [{"joint": "G", "points": [[0.0, 0.0]]}]})  # warm up imports
+    try:
+        from bench_synthesis import PeerJansen
+
+        pylk = PeerJansen(foot)
+    except ImportError:
+        pylk = None
+        print("pylinkage: not installed (pip install -e '.[bench]'), its peer not measured")
     print(f"Jansen leg, target: G at all {len(foot)} samples, goal: mean distance <= {GOAL} mm")
     print(f"\n== free {', '.join(FREE)} (B may move: an exact solution exists)")
     head = f"{'seed':>4} {'start':>6} | {'edit s':>6} {'ev':>3} {'jac':>3} {'whole s':>7} {'ev':>3}"
-    head += f" {'jac':>3} {'end mm':>7} | {'peer s':>6} {'ev':>3} {'jac':>3} {'sims':>4} | ratio"
+    head += f" {'jac':>3} {'end mm':>7} | {'pylk s':>6} {'ev':>3} {'jac':>3} {'sims':>4}"
+    head += f" | {'peer s':>6} {'ev':>3} {'jac':>3} {'sims':>4} | pylk/edit"
     print(head)
-    ratios = []
+    ratios, ratios_lf, mine, theirs = [], [], [], []
     with one_blas_thread():
         for seed, start in zip(RECOVERY_SEEDS, starts):
             ours = run_edit(start, foot, FREE, args.repeat)
             res = ours["result"]
             peer = best_peer(Peer(start, foot, FREE), args.repeat)
             sims = peer["evaluations"] + peer["jacobians"] * 2 * len(FREE)
-            ratio = peer["time"] / ours["time"]
+            if pylk is not None:
+                pl = min((pylk.run(start) for _ in range(args.repeat)),
+                         key=lambda r: r["time"] if np.isfinite(r["time"]) else r["total"])
+            else:
+                pl = {"time": np.nan, "evaluations": 0, "jacobians": 0}
+            pl_sims = pl["evaluations"] + 13 * pl["jacobians"]
+            ratio = pl["time"] / ours["time"]
             ratios.append(ratio)
+            ratios_lf.append(peer["time"] / ours["time"])
+            mine.append(ours["time"])
+            theirs.append(pl["time"])
             print(
                 f"{seed:>4} {mean_distance(start, foot):>6.2f} | {ours['time']:>6.3f} "
                 f"{ours['evaluations']:>3} {ours['jacobians']:>3} {ours['total']:>7.3f} "
                 f"{res.evaluations:>3} {res.iterations:>3} {ours['mean']:>7.5f} | "
+                f"{pl['time']:>6.3f} {pl['evaluations']:>3} {pl['jacobians']:>3} {pl_sims:>4} | "
                 f"{peer['time']:>6.3f} {peer['evaluations']:>3} {peer['jacobians']:>3} "
                 f"{sims:>4} | {ratio:>4.2f}x {'met' if ours['met'] else 'NOT MET'}"
             )
-        print(f"  peer time / edit time: median {statistics.median(ratios):.2f}x")
+        print(f"  median time to 0.01 mm: edit {statistics.median(mine):.4f} s, pylinkage peer "
+              f"{statistics.median(theirs):.4f} s; median ratio pylk/edit "
+              f"{statistics.median(ratios):.2f}x, peer/edit {statistics.median(ratios_lf):.2f}x")
         for line in (
             "  edit s, ev, jac: time, simulates and simulates with derivatives until a design",
-            "  within 0.01 mm; whole s, ev, jac: the whole edit and its own counts (it goes on",
-            "  until its least squares converges), end mm: the mean distance it ends at. peer",
-            "  s, ev, jac: time, evaluations and forward-difference Jacobians until 0.01 mm;",
-            "  sims: all its simulates (14 per Jacobian). ratio: peer s / edit s",
+            "  within 0.01 mm; whole s, ev, jac: the whole edit and its own counts (it stops one",
+            "  step past the first design that meets every goal), end mm: its mean distance.",
+            "  pylk, peer s, ev, jac: time, evaluations and forward-difference Jacobians until",
+            "  0.01 mm; sims: all their simulates (13 or 14 per Jacobian)",
         ):
             print(line)
 

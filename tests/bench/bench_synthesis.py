@@ -1,19 +1,19 @@
 """Benchmark: synthesis and sweeps (issue #15, items 3 and 4), in one run.
 
 1. The 11-point four-bar (Pyslvs's target, designs/specs/fourbar-11pt.toml): linkfab
-   synthesize (screening + editor refinement, in this process) against scipy's
-   differential_evolution over linkfab's own evaluator (the same 10 coordinates and
-   bounds, its population evaluated by one batched simulate per generation), with the
-   same cap of designs evaluated; accuracy = the largest distance of any of the 11
-   points from the coupler path. Reported: the accuracy reached, the time to reach
-   3 mm, simulate calls (without and with derivatives) and designs evaluated.
+   synthesize (screening, evolution, minimax and the editor, in this process) against
+   scipy's differential_evolution over linkfab's own evaluator (the same 10 coordinates
+   and bounds, its population evaluated by one batched simulate per generation) and
    pylinkage 1.3's particle_swarm_optimization and differential_evolution_optimization
-   over pylinkage's own simulation (a four-bar of Ground, Crank, RRRDyad and a
-   FixedDyad coupler point built and run by `step_fast` for each candidate: its 9
-   parameters are the pivots, the crank, coupler and rocker lengths and the coupler
-   point's distance and angle, with the same pivot squares and 300 mm bounds), capped
-   at the same number of designs and at PEER_SECONDS; reported: the best accuracy within
-   linkfab's time, the best overall, and the time to 3 mm.
+   over pylinkage's own simulation (a four-bar of Ground, Crank, RRRDyad and a FixedDyad
+   coupler point built and run by `step_fast` for each candidate: its 9 parameters are
+   the pivots, the crank, coupler and rocker lengths and the coupler point's distance
+   and angle, with the same pivot squares and 300 mm bounds). Accuracy = the largest
+   distance of any of the 11 points from the coupler path (360 samples). The peers run
+   up to PEER_DESIGNS designs or PEER_SECONDS; reported for each: the best within
+   linkfab's time, within linkfab's count of designs, and overall, and the time to
+   3 mm. linkfab's simulate calls are counted without and with derivatives (a batched
+   call is one call), with the designs in them.
 2. The ±5 % Jansen recovery (tests/bench/bench_edit_recovery.py's starts and goal: the
    foot G back on the holy-numbers path, mean distance 0.01 mm): `linkfab edit` (B free)
    against scipy least_squares with forward differences over pylinkage's simulation
@@ -40,6 +40,7 @@ sys.path.insert(0, str(ROOT))
 
 import linkfab
 import linkfab.editing.problem as EP
+import linkfab.synthesis.minimax as MM
 import linkfab.synthesis.screen as SC
 from linkfab.synthesis.engine import Engine
 from linkfab.synthesis.objectives import point_distance
@@ -48,7 +49,8 @@ from linkfab.synthesis.sweep import screen_all
 from linkfab.synthesis.synthesize import synthesize
 
 GOAL = 3.0  # mm
-PEER_SECONDS = 120.0  # wall time a peer optimiser may run at most
+PEER_SECONDS = 60.0  # wall time a peer optimiser may run at most
+PEER_DESIGNS = 150_000  # and designs
 
 
 class Counter:
@@ -57,7 +59,7 @@ class Counter:
 
     def __init__(self):
         self.calls = self.jac_calls = self.designs = 0
-        self.orig = (SC.simulate, EP.simulate)
+        self.orig = (SC.simulate, EP.simulate, MM.simulate)
 
     def __enter__(self):
         def counted(lk, **kw):
@@ -70,11 +72,11 @@ class Counter:
                 self.calls += 1
             return m
 
-        SC.simulate = EP.simulate = counted
+        SC.simulate = EP.simulate = MM.simulate = counted
         return self
 
     def __exit__(self, *exc):
-        SC.simulate, EP.simulate = self.orig
+        SC.simulate, EP.simulate, MM.simulate = self.orig
 
 
 def fourbar() -> None:
@@ -87,15 +89,17 @@ def fourbar() -> None:
         res = synthesize(start, spec, progress=False)
         took = time.perf_counter() - t0
     cap, t_linkfab = c.designs, took
+    times = ", ".join(f"{k} {v:.2f} s" for k, v in res.times.items())
     print(f"linkfab synthesize   {res.best.target_errors[0]:8.3f} mm  in {took:6.2f} s  "
-          f"(screen {res.times['screen']:.2f} s, refine {res.times['refine']:.2f} s); "
-          f"{c.calls} simulate calls + {c.jac_calls} with derivatives, {cap:,} designs")
-    # scipy DE over linkfab's evaluator, the same bounds, the same cap of designs
+          f"({times}); {c.calls} simulate calls + {c.jac_calls} with derivatives, "
+          f"{cap:,} designs")
+    # scipy DE over linkfab's evaluator, the same bounds
     from scipy.optimize import differential_evolution
 
     bound = bind(spec, start)
     k = start.joint_index("P")
-    best = {"err": np.inf, "t": None, "calls": 0, "designs": 0}
+    best = {"err": np.inf, "t": None, "calls": 0, "designs": 0, "at_ref": np.inf,
+            "at_cap": np.inf}
     t0 = time.perf_counter()
 
     def f(z: np.ndarray) -> np.ndarray:  # z: (V, S) vectorised population
@@ -108,20 +112,28 @@ def fourbar() -> None:
             err[ok] = point_distance(m.positions[ok][:, :, k], pts, "max")
         best["calls"] += 1
         best["designs"] += len(X)
+        t = time.perf_counter() - t0
         if err.min() < best["err"]:
             best["err"] = float(err.min())
             if best["err"] <= GOAL and best["t"] is None:
-                best["t"] = time.perf_counter() - t0
+                best["t"] = t
+        if t <= t_linkfab:
+            best["at_ref"] = best["err"]
+        if best["designs"] <= cap:
+            best["at_cap"] = best["err"]
         return err
 
     pop = 40  # popsize x V = 400 designs per generation, as Pyslvs's population
     differential_evolution(f, list(zip(bound.lo, bound.hi)), popsize=pop, seed=1,
                            vectorized=True, updating="deferred", polish=False, tol=0,
-                           maxiter=max(1, cap // (pop * bound.V)) - 1)
+                           maxiter=PEER_DESIGNS // (pop * bound.V) - 1,
+                           callback=lambda *a, **kw: time.perf_counter() - t0 > PEER_SECONDS)
     took = time.perf_counter() - t0
     reach = "never" if best["t"] is None else f"{best['t']:.2f} s"
-    print(f"scipy DE (linkfab)   {best['err']:8.3f} mm  in {took:6.2f} s  (3 mm: {reach}); "
-          f"{best['calls']} simulate calls, {best['designs']:,} designs")
+    print(f"scipy DE (linkfab)   {best['err']:8.3f} mm  in {took:6.2f} s  (3 mm: {reach}; "
+          f"{best['at_ref']:.3f} mm within linkfab's {t_linkfab:.1f} s, {best['at_cap']:.3f} mm "
+          f"within its {cap:,} designs); {best['calls']} simulate calls, "
+          f"{best['designs']:,} designs")
     peers(pts, cap, t_linkfab)
 
 
@@ -143,7 +155,7 @@ class PeerFourbar:
 
     def reset(self) -> None:
         self.n = 0
-        self.best = self.at_ref = 1e4
+        self.best = self.at_ref = self.at_cap = 1e4
         self.reached = None
         self.t0 = time.perf_counter()
 
@@ -152,7 +164,7 @@ class PeerFourbar:
 
         Linkage, Crank, Ground, FixedDyad, RRRDyad = self.cls
         t = time.perf_counter() - self.t0
-        if self.n >= self.cap or t > PEER_SECONDS:
+        if self.n >= PEER_DESIGNS or t > PEER_SECONDS:
             return 1e4  # over the cap: no more simulations
         self.n += 1
         ox, oy, bx, by, r, lac, lbc, dap, ang = d
@@ -179,6 +191,8 @@ class PeerFourbar:
             self.best = err
             if t <= self.t_ref:
                 self.at_ref = err
+            if self.n <= self.cap:
+                self.at_cap = err
             if err <= GOAL and self.reached is None:
                 self.reached = t
         return err
@@ -187,7 +201,8 @@ class PeerFourbar:
         took = time.perf_counter() - self.t0
         reach = "never" if self.reached is None else f"{self.reached:.2f} s"
         return (f"{name:<20} {self.best:8.3f} mm  in {took:6.2f} s  (3 mm: {reach}; "
-                f"{self.at_ref:.3f} mm within linkfab's {self.t_ref:.1f} s); "
+                f"{self.at_ref:.3f} mm within linkfab's {self.t_ref:.1f} s, "
+                f"{self.at_cap:.3f} mm within its {self.cap:,} designs); "
                 f"{self.n:,} simulations")
 
 
@@ -209,7 +224,7 @@ def peers(pts: np.ndarray, cap: int, t_ref: float) -> None:
     peer.score([-70, -70, 70, -70, 40, 150, 120, 180, 1.2])  # numba's JIT, not timed
     peer.reset()
     po.particle_swarm_optimization(lambda lk, d, pos: peer.score(d), Dims(), dimensions=9,
-                                   n_particles=100, iterations=max(1, cap // 100),
+                                   n_particles=100, iterations=PEER_DESIGNS // 100,
                                    bounds=(peer.lo, peer.hi), order_relation=min,
                                    verbose=False)
     print(peer.line("pylinkage PSO"))
@@ -217,7 +232,7 @@ def peers(pts: np.ndarray, cap: int, t_ref: float) -> None:
     peer.reset()
     po.differential_evolution_optimization(
         lambda lk, d, pos: peer.score(d), Dims(), bounds=(peer.lo, peer.hi),
-        order_relation=min, popsize=40, maxiter=max(1, cap // 360), tol=0, seed=1,
+        order_relation=min, popsize=40, maxiter=PEER_DESIGNS // 360, tol=0, seed=1,
         polish=False, verbose=False)
     print(peer.line("pylinkage DE"))
 

@@ -40,7 +40,9 @@ class TargetTerm(Term):
                     f"{scope.spec.source}: {where}: the path of joint '{t.joint}' cannot "
                     "change (it depends on no free or moved joint; see [limits] free)"
                 )
-            S = None if t.samples is None else np.array([scope.sample(s, where) for s in t.samples])
+            S = None if t.samples is None else np.array(t.samples, dtype=np.intp)
+            if S is not None and len(S) and S.max() >= scope.n:  # names the first one out
+                scope.sample(int(S[np.argmax(S >= scope.n)]), where)
             m = len(t.points)
             out.append(
                 cls(
