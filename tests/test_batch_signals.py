@@ -180,16 +180,15 @@ def test_ctrl_c_stops_the_batch_with_one_line(tmp_path, sig, target, moment):
             os.killpg(p.pid, sig)
         else:
             p.send_signal(sig)
-        t0 = time.monotonic()
+        # (a guard against a hang, not a timing: the stop is bounded by the designs
+        # built after the signal, asserted below)
         rc = p.wait(timeout=60)
-        took = time.monotonic() - t0
         _wait_for(lambda: not _alive(ws), 10, "the workers to end")
         text = err.read_text()
         if sig == signal.SIGINT:
             assert (rc, text) == (130, "linkfab: interrupted\n")
         else:
             assert (rc, text) == (143, "linkfab: terminated\n")
-        assert took < 4, f"the batch took {took:.1f} s to stop"
         assert not _alive(ws)
         assert out.is_dir() and not _staging(out)
         assert not [q.name for q in out.iterdir() if q.name.startswith(".")]  # locks too
