@@ -305,3 +305,47 @@ def test_an_input_that_only_rocks_gets_a_servo_and_a_continuous_motor_is_refused
         linkfab.verify(linkfab.load(bad), linkfab.BuildOptions(no_check=True))
     assert main(["build", str(bad), "-o", str(tmp_path / "out")]) == 1
     assert not (tmp_path / "out").exists()
+
+
+def _outline_distance(q: np.ndarray, corners: np.ndarray, r: float) -> np.ndarray:
+    """Distance from point q to the hull of `corners` (n, K, 2) grown by r at each of n
+    poses (scipy's hull per pose, edges by projection): negative inside."""
+    out = np.empty(len(corners))
+    for i, c in enumerate(corners):
+        h = c[ConvexHull(c).vertices] if len(c) > 2 else c
+        a, b = h, np.roll(h, -1, axis=0)
+        ab, aq = b - a, q - a
+        t = np.clip(np.sum(aq * ab, 1) / np.maximum(np.sum(ab * ab, 1), 1e-300), 0, 1)
+        d = np.linalg.norm(aq - t[:, None] * ab, axis=1).min()
+        side = ab[:, 0] * aq[:, 1] - ab[:, 1] * aq[:, 0]
+        inside = len(h) > 2 and (np.all(side >= 0) or np.all(side <= 0))
+        out[i] = (-d if inside else d) - r
+    return out
+
+
+@pytest.mark.parametrize("design,below", [("crank-rocker-plate", True), ("jansen-leg", False)])
+def test_mounting_holes_keep_clear_of_the_parts_under_their_frame(design, below):
+    """A frame screwed to the base has its mounting holes where no moving part under it
+    passes within 1 mm of the screw's standoff tube (bar_width) at any sample: the
+    crank-rocker's frame is on layer 3 over its coupler, which sweeps the middle of the
+    frame's edge; the Jansen leg's frame is at the bottom and keeps its places."""
+    lk = linkfab.load(ROOT / "designs" / f"{design}.toml")
+    m = linkfab.simulate(lk)
+    lay = linkfab.assign_layers(lk, m)
+    fab = lk.fabrication
+    frame = next(c for c, comp in lk.components.items() if comp.fixed)
+    holes = [h for h in P.component_profiles(lk, lay)[frame].holes if h.kind == "mount"]
+    plain = [h for h in P.component_profiles(lk)[frame].holes if h.kind == "mount"]
+    under = [c for c in lk.components if lay.layer[c] < lay.layer[frame]]
+    assert bool(under) == below
+    assert holes
+    for h in holes:
+        for c in under:
+            idx = [lk.joint_index(j) for j in lk.components[c].joints]
+            d = _outline_distance(np.array(h.center), m.positions[:, idx], fab.bar_width / 2)
+            assert d.min() >= fab.bar_width / 2 + P.MOUNT_MARGIN - 1e-9, (c, h.center)
+    if below:  # the edge's middle is swept: that hole moved
+        swept = [h.center for h in plain if h.center not in [k.center for k in holes]]
+        assert swept
+    else:
+        assert [h.center for h in holes] == [h.center for h in plain]

@@ -34,9 +34,11 @@ from linkfab.fabrication.profile import (  # noqa: F401  (public here too)
     Profile,
     hole_segments,
 )
+from linkfab.kinematics.motion import simulate
 from linkfab.layering.result import Layering
 from linkfab.model.design import Fabrication, Linkage, shaft_hole
-from linkfab.model.geometry import convex_hull
+from linkfab.model.geometry import convex_hull, polygon_distance
+from linkfab.model.machine import swept_clearance
 from linkfab.model.motors import MOTORS
 
 KINDS = ("bar", "plate", "crank", "frame", "pin", "shaft", "spacer", "hardware")
@@ -261,7 +263,7 @@ def make_parts(linkage: Linkage, layering: Layering, *, material: str | None = N
     motor_of = {m.drives: m for m in linkage.motors}
     motor_joints = {m.joint for m in linkage.motors}
 
-    profiles = component_profiles(linkage)
+    profiles = component_profiles(linkage, layering)
     spans = _pin_spans(linkage, layering, layer_of)
     bases = _fused_bases(linkage, layering, spans, layer_of)
     part_of: dict[str, str] = {}
@@ -380,13 +382,20 @@ def _fused_solid(prof: Profile, component: str,
                                      if not (h.kind == "pin" and h.joint in fused)))
 
 
-def component_profiles(linkage: Linkage) -> dict[str, Profile]:
+def component_profiles(linkage: Linkage, layering: Layering | None = None) -> dict[str, Profile]:
     """component -> its outline and holes in the design plane at x̄: the cut that
     `make_parts` extrudes and the sheets draw, without the CAD kernel (for figures and
-    animations)."""
+    animations). With the `layering`, a frame's mounting holes keep clear of the parts
+    on the layers below it (`_mount_points`); without it, of none."""
     pin_joints = set(linkage.pins)
     motor_of = {m.drives: m for m in linkage.motors}
-    return {c: _component_profile(linkage, c, pin_joints, motor_of.get(c))
+    below: dict[str, tuple[str, ...]] = {}
+    if layering is not None:
+        for c, comp in linkage.components.items():
+            if comp.fixed:
+                below[c] = tuple(d for d in linkage.components
+                                 if layering.layer[d] < layering.layer[c])
+    return {c: _component_profile(linkage, c, pin_joints, motor_of.get(c), below.get(c, ()))
             for c in linkage.components}
 
 
@@ -410,7 +419,8 @@ def _pin_spans(linkage: Linkage, layering: Layering, layer_of: Mapping[str, int]
     return out
 
 
-def _component_profile(linkage: Linkage, name: str, pin_joints: set, motor) -> Profile:
+def _component_profile(linkage: Linkage, name: str, pin_joints: set, motor,
+                       below: tuple[str, ...] = ()) -> Profile:
     """Outline and holes of one component in the design plane."""
     fab = linkage.fabrication
     comp = linkage.components[name]
@@ -431,7 +441,7 @@ def _component_profile(linkage: Linkage, name: str, pin_joints: set, motor) -> P
             holes.append(Hole((float(p[0]), float(p[1])), fab.hole_diameter, "pin", j))
     outline_pts = pts
     if comp.fixed:
-        mounts = _mount_points(pts, fab)
+        mounts = _mount_points(linkage, pts, below)
         outline_pts = np.vstack([pts, mounts])
         holes += [Hole((float(m[0]), float(m[1])), fab.hole_diameter, "mount") for m in mounts]
     for t in linkage.tools:
@@ -454,10 +464,9 @@ def _component_profile(linkage: Linkage, name: str, pin_joints: set, motor) -> P
 TOOL_SIDES = 16  # a part is widened around a tool's hole by a 16-gon grown by bar_width/2
 
 
-def _mount_points(pts: np.ndarray, fab: Fabrication) -> np.ndarray:
-    """Mounting-hole centres of a frame with joints `pts` (P, 2), shape (M, 2), M >= 1.
-
-    Along the hull edges where they keep bar_width from every joint (two on the only edge
+def _mount_candidates(pts: np.ndarray, fab: Fabrication) -> np.ndarray:
+    """Mounting-hole places on the frame alone, with joints `pts` (P, 2), shape (M, 2),
+    M >= 1: along the hull edges where they keep bar_width from every joint (two on the only edge
     of a two-pivot frame when it is long enough, else one per edge at its middle); when
     no edge is long enough, on a tab beyond the outermost joint.
     """
@@ -485,6 +494,53 @@ def _mount_points(pts: np.ndarray, fab: Fabrication) -> np.ndarray:
         u = u / np.linalg.norm(u) if np.linalg.norm(u) > 1e-9 else np.array([1.0, 0.0])
         keep = [v + w * u]
     return np.array(keep).reshape(-1, 2)
+
+
+MOUNT_MARGIN = 1.0
+"""mm between a mounting screw and any outline that passes under its frame."""
+
+
+def _mount_points(linkage: Linkage, pts: np.ndarray, below: Sequence[str] = ()) -> np.ndarray:
+    """Mounting-hole centres of a frame with joints `pts` (P, 2), shape (M, 2).
+
+    A frame is screwed to the base under the stack with countersunk screws, flush with
+    its top face (a frame above other layers on standoff tubes of bar_width): a screw
+    reaches only the layers under its frame. So the frame's own places
+    (`_mount_candidates`) stay, except where one of the moving parts on the layers
+    `below` it comes within MOUNT_MARGIN of the tube over the design's cycle: that
+    place moves to the nearest free point of a 1 mm grid that keeps bar_width from the
+    joints and the other holes and grows the plate least (within two bar widths of its
+    hull). Where none is free the place stays (the screws and tubes are not solids of the
+    3D check: README says so)."""
+    fab = linkage.fabrication
+    w = fab.bar_width
+    cands = _mount_candidates(pts, fab)
+    moving = [c for c in below if not linkage.components[c].fixed]
+    if not moving:
+        return cands
+    pos = simulate(linkage, strict=False).positions
+    need = w / 2 + MOUNT_MARGIN  # the standoff tube under the frame
+    free = swept_clearance(linkage, cands, components=moving, positions=pos) >= need
+    if free.all():
+        return cands
+    hull = convex_hull(pts)
+    lo, hi = pts.min(axis=0) - 2 * w, pts.max(axis=0) + 2 * w
+    xs, ys = np.arange(lo[0], hi[0] + 1e-9, 1.0), np.arange(lo[1], hi[1] + 1e-9, 1.0)
+    grid = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
+    out = polygon_distance(grid[:, None, :], hull[None])  # 0 inside the hull
+    near = (out <= 2 * w) & (np.linalg.norm(grid[:, None] - pts[None], axis=-1).min(1) >= w)
+    grid, out = grid[near], out[near]
+    ok = swept_clearance(linkage, grid, components=moving, positions=pos) >= need
+    grid, out = grid[ok], out[ok]
+    keep = [c for c, f in zip(cands, free) if f]
+    for c in (c for c, f in zip(cands, free) if not f):
+        room = np.ones(len(grid), bool)
+        for k in keep:
+            room &= np.linalg.norm(grid - k, axis=1) >= w
+        if room.any():
+            cost = np.linalg.norm(grid - c, axis=1) + 2.0 * out
+            keep.append(grid[np.flatnonzero(room)[np.argmin(cost[room])]])
+    return np.array(keep).reshape(-1, 2) if keep else cands
 
 
 def _flat_part(

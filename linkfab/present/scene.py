@@ -164,7 +164,7 @@ def scene(lk: Linkage, *, frames: int | None = None, size: tuple[int, int] = DEF
     m = simulate(lk, samples=samples, strict=False) if angles is None else simulate(
         lk, angles=angles, strict=False)
     names = tuple(lk.components)
-    layers = None
+    layers, lay = None, None
     try:
         if not design.complete:
             raise LinkfabError("the cycle locks up")
@@ -196,7 +196,7 @@ def scene(lk: Linkage, *, frames: int | None = None, size: tuple[int, int] = DEF
                 f"cannot place {', '.join(failed)}")
         lock_info = (failed, said)
     T = component_frames(lk, pos)
-    profiles = component_profiles(lk)
+    profiles = component_profiles(lk, lay)  # the build's cut, mounting holes included
 
     w, h = size
     font_px = max(10, round(min(w, 1.33 * h) / 48))
