@@ -30,17 +30,13 @@ from linkfab.checks.interference import part_transforms
 from linkfab.fabrication.meshes import mesh_part
 from linkfab.model.design import Linkage
 from linkfab.model.geometry import convex_hull, polygon_distance
-from linkfab.present.animate import LAYER_COLOURS
+from linkfab.present.scene import LAYER_COLOURS, hex_colour
 
 PIN_COLOUR = (150, 150, 150)
 HEAD_COLOUR = (70, 70, 70)
 NUT_COLOUR = (105, 105, 105)
 HOT = (230, 0, 0)
 FAINT = (200, 200, 200)
-
-
-def _hex(c: tuple[int, int, int]) -> str:
-    return f"#{c[0]:02x}{c[1]:02x}{c[2]:02x}"
 
 
 def part_colour(part: Any) -> tuple[int, int, int]:
@@ -76,7 +72,7 @@ def scene_data(parts: Sequence[Any], part_meshes: Sequence[Any], poses: np.ndarr
         V = np.round(mk.vertices, 3)
         F = mk.triangles
         colour = (HOT if p.name in hot else FAINT) if hot else part_colour(p)
-        bodies.append({"name": p.name, "kind": p.kind, "colour": _hex(colour),
+        bodies.append({"name": p.name, "kind": p.kind, "colour": hex_colour(colour),
                        "hot": p.name in hot, "layer": int(p.layer),
                        "x": V[:, 0].tolist(), "y": V[:, 1].tolist(), "z": V[:, 2].tolist(),
                        "i": F[:, 0].tolist(), "j": F[:, 1].tolist(), "k": F[:, 2].tolist()})
