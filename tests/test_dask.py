@@ -63,9 +63,9 @@ def test_a_worker_killed_mid_sweep_loses_nothing(tmp_path):
     killed = []
     with Engine(2, label="sweep", progress=False) as eng:
         deadline = time.monotonic() + 30
-        while len(eng._pids()) < 2 and time.monotonic() < deadline:
+        while len(eng.pids()) < 2 and time.monotonic() < deadline:
             time.sleep(0.05)
-        first = eng._pids()
+        first = eng.pids()
         run = eng.run
 
         def run_and_kill(fn, tasks, on_result, *args, **kw):
@@ -79,7 +79,7 @@ def test_a_worker_killed_mid_sweep_loses_nothing(tmp_path):
 
         eng.run = run_and_kill
         got = screen_all(bound, eng)
-        after = eng._pids()
+        after = eng.pids()
     assert killed and killed[0] not in after and len(after) == 2  # Dask started another
     assert got.failed == () and got.evaluated == 12000
     for name in ("index", "values", "objectives", "score", "margin"):

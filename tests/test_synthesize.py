@@ -163,13 +163,13 @@ def test_minimax_distances_and_their_derivatives():
     d = mm.distances(m.joint("P")[None], q)[0]  # the two segments at the closest sample
     full = point_distance(m.joint("P")[None], q, "max")[0]  # every segment
     assert d.max() == pytest.approx(full, abs=1e-12)
-    d0, G, ok = mm._linearize(pb, z)
+    d0, G, ok = mm.linearize(pb, z)
     assert ok[0]
     h = 1e-6
     zs = z + h * np.eye(10)
-    dp = mm._all_distances(pb, linkfab.simulate(lk, initial=pb.designs(zs)).positions)
+    dp = mm.all_distances(pb, linkfab.simulate(lk, initial=pb.designs(zs)).positions)
     zs = z - h * np.eye(10)
-    dm = mm._all_distances(pb, linkfab.simulate(lk, initial=pb.designs(zs)).positions)
+    dm = mm.all_distances(pb, linkfab.simulate(lk, initial=pb.designs(zs)).positions)
     np.testing.assert_allclose(G[0], ((dp - dm) / (2 * h)).T, atol=1e-5)
     z1, best, jac, calls = mm.refine(pb, z, stages=(4.0, 64.0), iterations=6)
     assert best[0] < 0.7 * full and jac >= 2 and calls >= 2  # 126 -> 76 mm in 12 steps

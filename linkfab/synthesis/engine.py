@@ -197,7 +197,7 @@ class Engine:
                 return True
         return False
 
-    def _pids(self) -> list[int]:
+    def pids(self) -> list[int]:
         """The worker processes of the embedded cluster."""
         if self.cluster is None:
             return []
@@ -217,7 +217,7 @@ class Engine:
                 for n in list(self.cluster.workers.values()):
                     with contextlib.suppress(Exception):
                         n.close_gracefully("linkfab-stop")  # no restart of a stopped worker
-                pids = self._pids()
+                pids = self.pids()
                 for pid in pids:
                     with contextlib.suppress(OSError):
                         os.kill(pid, signal.SIGTERM)

@@ -98,12 +98,12 @@ def distances(path: np.ndarray, q: np.ndarray):
     return tuple(best)
 
 
-def _all_distances(pb: Problem, pos: np.ndarray) -> np.ndarray:
+def all_distances(pb: Problem, pos: np.ndarray) -> np.ndarray:
     """(K, M) every target point's distance, targets in turn."""
     return np.concatenate([distances(pos[:, :, j], q)[0] for j, q in pb.targets], axis=-1)
 
 
-def _linearize(pb: Problem, z: np.ndarray):
+def linearize(pb: Problem, z: np.ndarray):
     """Distances d (K, M) and ∂d/∂z (K, M, V) at z (K, V), one simulate with derivatives;
     None rows where a design is infeasible."""
     X = pb.designs(z)
@@ -135,7 +135,7 @@ def refine(pb: Problem, z0: np.ndarray, stages=STAGES, iterations: int = ITERATI
 def _refine(pb: Problem, z0: np.ndarray, stages, iterations: int):
     z = np.array(z0, float)
     K, V = z.shape
-    d, G, ok = _linearize(pb, z)
+    d, G, ok = linearize(pb, z)
     calls = [1, 0]
     best_z, best = z.copy(), np.where(ok, d.max(axis=-1), np.inf)
     for p in stages:
@@ -167,7 +167,7 @@ def _refine(pb: Problem, z0: np.ndarray, stages, iterations: int):
             good = pb.feasible(m, X)
             dc = np.full((len(cand), d.shape[1]), np.inf)
             if good.any():
-                dc[good] = _all_distances(pb, m.positions[good])
+                dc[good] = all_distances(pb, m.positions[good])
             cc = np.where(good, np.sum((dc / np.repeat(D, len(LADDER), 0)) ** p, axis=-1),
                           np.inf).reshape(K, len(LADDER))
             b = np.argmin(cc, axis=-1)
@@ -178,7 +178,7 @@ def _refine(pb: Problem, z0: np.ndarray, stages, iterations: int):
                     break
                 continue
             z = np.where(gain[:, None], cand.reshape(K, len(LADDER), V)[np.arange(K), b], z)
-            d, G, ok = _linearize(pb, z)
+            d, G, ok = linearize(pb, z)
             calls[0] += 1
             c = np.where(ok, cost(d), np.inf)
             mx = np.where(ok, d.max(axis=-1), np.inf)
@@ -194,5 +194,5 @@ def largest(pb: Problem, X: np.ndarray) -> np.ndarray:
     ok = pb.feasible(m, X)
     out = np.full(len(X), np.inf)
     if ok.any():
-        out[ok] = _all_distances(pb, m.positions[ok]).max(axis=-1)
+        out[ok] = all_distances(pb, m.positions[ok]).max(axis=-1)
     return out
