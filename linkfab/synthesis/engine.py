@@ -163,7 +163,7 @@ class Engine:
             with dask.config.set(config), _stderr_to_devnull(), _Held() as held:
                 self.cluster = LocalCluster(
                     n_workers=0, threads_per_worker=1, processes=True,
-                    dashboard_address=None, silence_logs=logging.CRITICAL,
+                    dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL,  # (a free port: no clash)
                     host="127.0.0.1", preload=["linkfab.synthesis.worker"],
                 )
                 self.client = Client(self.cluster, set_as_default=False)  # no workers yet:
