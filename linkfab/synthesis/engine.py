@@ -163,7 +163,8 @@ class Engine:
             with dask.config.set(config), _stderr_to_devnull(), _Held() as held:
                 self.cluster = LocalCluster(
                     n_workers=0, threads_per_worker=1, processes=True,
-                    dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL,  # (a free port: no clash)
+                    dashboard_address="127.0.0.1:0",  # a free port: clusters never clash
+                    silence_logs=logging.CRITICAL,
                     host="127.0.0.1", preload=["linkfab.synthesis.worker"],
                 )
                 self.client = Client(self.cluster, set_as_default=False)  # no workers yet:
