@@ -31,7 +31,7 @@ def cmd_animate(args: argparse.Namespace) -> int:
         print(machine_line(machine))
         st = stack_machine(machine)  # a machine without a stack is refused (exit 1)
         lk = st.machine.linkage
-        sc = animate.scene(lk, frames=frames, size=size, layering=st.layering)
+        sc = animate.scene(lk, frames=frames, size=size, layering=st.layering, mounts=False)
     animate.check_raster(fmt, sc.frames, size)
     write_atomic(args.out, lambda p: animate.write(sc, p, fmt, fps))
     print(sc.summary())

@@ -115,7 +115,7 @@ def machine_parts(machine: Machine, layering: Layering, *, material: str | None 
     lk = machine.linkage
     fab = lk.fabrication
     material = material or MATERIALS[fab.process]
-    base = make_parts(lk, layering, material=material, motor=False)
+    base = make_parts(lk, layering, material=material, motor=False, mounts=False)
     webs = {w: m for m in machine.modules for w in m.webs}
     throws = {m.throw: m for m in machine.modules}
     posts = set(machine.posts)

@@ -236,7 +236,7 @@ def layer_z(fab: Fabrication, layer: int) -> tuple[float, float]:
 
 
 def make_parts(linkage: Linkage, layering: Layering, *, material: str | None = None,
-               servo: bool = False, motor: bool = True) -> PartSet:
+               servo: bool = False, motor: bool = True, mounts: bool = True) -> PartSet:
     """Build every part of `linkage` on the layers of `layering`.
 
     Args:
@@ -247,6 +247,8 @@ def make_parts(linkage: Linkage, layering: Layering, *, material: str | None = N
         servo: the input only rocks: a servo with a horn drives it (the BOM says so).
         motor: mount a catalogue motor (`fabrication.mount.with_motor`: screw holes in
             the frame, the body and screws as parts); a machine mounts its own.
+        mounts: place the frames' mounting holes clear of the parts under them
+            (`_mount_points`); a machine's frame plates carry standoffs instead.
     Returns:
         The PartSet: one part per component, one pin (or motor shaft) per pin joint, one
         spacer ring per empty layer crossed by a pin.
@@ -263,7 +265,7 @@ def make_parts(linkage: Linkage, layering: Layering, *, material: str | None = N
     motor_of = {m.drives: m for m in linkage.motors}
     motor_joints = {m.joint for m in linkage.motors}
 
-    profiles = component_profiles(linkage, layering)
+    profiles = component_profiles(linkage, layering if mounts else None)
     spans = _pin_spans(linkage, layering, layer_of)
     bases = _fused_bases(linkage, layering, spans, layer_of)
     part_of: dict[str, str] = {}
@@ -393,10 +395,14 @@ def component_profiles(linkage: Linkage, layering: Layering | None = None) -> di
     if layering is not None:
         for c, comp in linkage.components.items():
             if comp.fixed:
-                below[c] = tuple(d for d in linkage.components
-                                 if layering.layer[d] < layering.layer[c])
-    return {c: _component_profile(linkage, c, pin_joints, motor_of.get(c), below.get(c, ()))
-            for c in linkage.components}
+                below[c] = tuple(d for d in linkage.components if layering.layer[d] <
+                                 layering.layer[c] and not linkage.components[d].fixed)
+    pos = None
+    if any(below.values()):  # the poses the mounting holes keep clear over (at most 360)
+        m = simulate(linkage, strict=False)
+        pos = m.positions[::max(1, -(-m.samples // MOUNT_POSES))]
+    return {c: _component_profile(linkage, c, pin_joints, motor_of.get(c), below.get(c, ()),
+                                  pos) for c in linkage.components}
 
 
 def _pin_spans(linkage: Linkage, layering: Layering, layer_of: Mapping[str, int]) -> dict:
@@ -420,7 +426,7 @@ def _pin_spans(linkage: Linkage, layering: Layering, layer_of: Mapping[str, int]
 
 
 def _component_profile(linkage: Linkage, name: str, pin_joints: set, motor,
-                       below: tuple[str, ...] = ()) -> Profile:
+                       below: tuple[str, ...] = (), poses: np.ndarray | None = None) -> Profile:
     """Outline and holes of one component in the design plane."""
     fab = linkage.fabrication
     comp = linkage.components[name]
@@ -441,7 +447,7 @@ def _component_profile(linkage: Linkage, name: str, pin_joints: set, motor,
             holes.append(Hole((float(p[0]), float(p[1])), fab.hole_diameter, "pin", j))
     outline_pts = pts
     if comp.fixed:
-        mounts = _mount_points(linkage, pts, below)
+        mounts = _mount_points(linkage, pts, below, poses)
         outline_pts = np.vstack([pts, mounts])
         holes += [Hole((float(m[0]), float(m[1])), fab.hole_diameter, "mount") for m in mounts]
     for t in linkage.tools:
@@ -498,9 +504,12 @@ def _mount_candidates(pts: np.ndarray, fab: Fabrication) -> np.ndarray:
 
 MOUNT_MARGIN = 1.0
 """mm between a mounting screw and any outline that passes under its frame."""
+MOUNT_POSES = 360  # poses of the cycle the mounting holes keep clear over
+MOUNT_GRID = 4000  # candidate points at most when a hole must move
 
 
-def _mount_points(linkage: Linkage, pts: np.ndarray, below: Sequence[str] = ()) -> np.ndarray:
+def _mount_points(linkage: Linkage, pts: np.ndarray, below: Sequence[str] = (),
+                  poses: np.ndarray | None = None) -> np.ndarray:
     """Mounting-hole centres of a frame with joints `pts` (P, 2), shape (M, 2).
 
     A frame is screwed to the base under the stack with countersunk screws, flush with
@@ -508,24 +517,25 @@ def _mount_points(linkage: Linkage, pts: np.ndarray, below: Sequence[str] = ()) 
     reaches only the layers under its frame. So the frame's own places
     (`_mount_candidates`) stay, except where one of the moving parts on the layers
     `below` it comes within MOUNT_MARGIN of the tube over the design's cycle: that
-    place moves to the nearest free point of a 1 mm grid that keeps bar_width from the
-    joints and the other holes and grows the plate least (within two bar widths of its
-    hull). Where none is free the place stays (the screws and tubes are not solids of the
+    place moves to the nearest free point of a grid (1 mm, coarser on a large frame)
+    that keeps bar_width from the joints and the other holes and grows the plate least
+    (within two bar widths of its hull). Where none is free the place stays (the screws and tubes are not solids of the
     3D check: README says so)."""
     fab = linkage.fabrication
     w = fab.bar_width
     cands = _mount_candidates(pts, fab)
     moving = [c for c in below if not linkage.components[c].fixed]
-    if not moving:
+    if not moving or poses is None:
         return cands
-    pos = simulate(linkage, strict=False).positions
+    pos = poses
     need = w / 2 + MOUNT_MARGIN  # the standoff tube under the frame
     free = swept_clearance(linkage, cands, components=moving, positions=pos) >= need
     if free.all():
         return cands
     hull = convex_hull(pts)
     lo, hi = pts.min(axis=0) - 2 * w, pts.max(axis=0) + 2 * w
-    xs, ys = np.arange(lo[0], hi[0] + 1e-9, 1.0), np.arange(lo[1], hi[1] + 1e-9, 1.0)
+    step = max(1.0, math.sqrt(float(np.prod(hi - lo)) / MOUNT_GRID))  # at most ~MOUNT_GRID
+    xs, ys = np.arange(lo[0], hi[0] + 1e-9, step), np.arange(lo[1], hi[1] + 1e-9, step)
     grid = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
     out = polygon_distance(grid[:, None, :], hull[None])  # 0 inside the hull
     near = (out <= 2 * w) & (np.linalg.norm(grid[:, None] - pts[None], axis=-1).min(1) >= w)

@@ -150,10 +150,11 @@ def frame_angles(lk: Linkage, frames: int) -> tuple[np.ndarray | None, int | Non
 
 
 def scene(lk: Linkage, *, frames: int | None = None, size: tuple[int, int] = DEFAULT_SIZE,
-          layering: Layering | None = None) -> Scene:
+          layering: Layering | None = None, mounts: bool = True) -> Scene:
     """The Scene of `lk`'s motion cycle in `frames` frames (default: the design's samples,
     at most DEFAULT_FRAMES) on a canvas of `size` pixels, coloured by `layering` (default:
-    the design's, laid out here).
+    the design's, laid out here); `mounts`: the frames' mounting holes where the build
+    places them (False for a machine, whose frame plates carry standoffs).
 
     Raises:
         DesignError: the profiles cannot be made (holes too close, …).
@@ -196,7 +197,7 @@ def scene(lk: Linkage, *, frames: int | None = None, size: tuple[int, int] = DEF
                 f"cannot place {', '.join(failed)}")
         lock_info = (failed, said)
     T = component_frames(lk, pos)
-    profiles = component_profiles(lk, lay)  # the build's cut, mounting holes included
+    profiles = component_profiles(lk, lay if mounts else None)  # the build's cut
 
     w, h = size
     font_px = max(10, round(min(w, 1.33 * h) / 48))
