@@ -349,3 +349,31 @@ def test_mounting_holes_keep_clear_of_the_parts_under_their_frame(design, below)
         assert swept
     else:
         assert [h.center for h in holes] == [h.center for h in plain]
+
+
+def test_mounting_tubes_are_in_the_3d_check():
+    """The crank-rocker's frame, on layer 3, stands on two standoff tubes (its mounting
+    screws) from the base: they are solids of the 3D check, fixed with the frame, and
+    every moving part keeps at least MOUNT_MARGIN from them over the cycle; a frame on
+    the lowest layer (the Jansen leg's) has none."""
+    lk = linkfab.load(ROOT / "designs" / "crank-rocker-plate.toml")
+    v = linkfab.verify(lk)
+    ps, rep = v.parts, v.interference
+    tubes = ps.mount_screws()
+    frame = ps["ground"]
+    assert [t.name for t in tubes] == ["mount-ground-1", "mount-ground-2"]
+    centres = sorted(h.center for h in frame.profile.holes if h.kind == "mount")
+    for t in tubes:
+        assert t.z == (0.0, frame.z[0]) and t.diameter == lk.fabrication.bar_width
+        assert t.name in rep.parts
+        assert {frozenset(("ground", t.name))} <= {frozenset(p) for p in rep.attached}
+        for pr in rep.pairs:
+            if t.name in (pr.a, pr.b) and pr.b != "ground" and pr.a != "ground":
+                assert pr.bound >= P.MOUNT_MARGIN - 0.01, pr  # (the tessellation: 0.005)
+    bb = [t.solid.bounding_box() for t in tubes]
+    assert sorted((round(b.center().X, 9), round(b.center().Y, 9)) for b in bb) == [
+        (round(x, 9), round(y, 9)) for x, y in centres]
+    assert rep.ok
+    jansen = linkfab.load(ROOT / "designs" / "jansen-leg.toml")
+    lay = linkfab.assign_layers(jansen)
+    assert not P.make_parts(jansen, lay).mount_screws()

@@ -419,6 +419,8 @@ def _fastened(a: PartMesh, b: PartMesh, drives: set, comps: dict,
     if fused and a.joint in fused and a.component is None and a.kind in ("pin", "hardware"):
         return b.name == fused[a.joint] or (b.joint == a.joint and b.component is None
                                             and b.kind in ("pin", "hardware"))
+    if a.kind == "hardware" and a.joint is None:  # a frame's mounting screw and tube
+        return b.component == a.component
     if a.kind == "hardware":
         return b.joint == a.joint or a.joint in comps.get(b.component, ())
     return a.kind == "shaft" and a.component is None and (a.joint, b.component) in drives
@@ -427,8 +429,8 @@ def _fastened(a: PartMesh, b: PartMesh, drives: set, comps: dict,
 def _in_hole(a: PartMesh, b: PartMesh, comps: dict) -> bool:
     """Part a (pin, shaft, spacer at a joint) passes through a hole of b at that joint
     (b is a component with that joint, or a spacer on it, and their heights overlap)."""
-    if a.component is not None or a.joint is None:
-        return False
+    if a.component is not None or a.joint is None or b.kind == "hardware":
+        return False  # (a mounting screw's tube stands under its frame: no hole)
     at_joint = a.joint in comps.get(b.component, ()) if b.component is not None else (
         b.joint == a.joint)
     za, zb = (a.hull[:, 2].min(), a.hull[:, 2].max()), (b.hull[:, 2].min(), b.hull[:, 2].max())

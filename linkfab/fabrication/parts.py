@@ -37,8 +37,7 @@ from linkfab.fabrication.profile import (  # noqa: F401  (public here too)
 from linkfab.kinematics.motion import simulate
 from linkfab.layering.result import Layering
 from linkfab.model.design import Fabrication, Linkage, shaft_hole
-from linkfab.model.geometry import convex_hull, polygon_distance
-from linkfab.model.machine import swept_clearance
+from linkfab.model.geometry import component_frames, convex_hull, polygon_distance
 from linkfab.model.motors import MOTORS
 
 KINDS = ("bar", "plate", "crank", "frame", "pin", "shaft", "spacer", "hardware")
@@ -193,7 +192,46 @@ class PartSet(Sequence[Part]):
                                 layers=pin.layers, z=(za, zb), material=material,
                                 length=zb - za, diameter=d, description=f.size,
                                 fused=pin.fused))
-        return tuple(out) + self._tools(out)
+        return tuple(out) + self.mount_screws() + self._tools(out)
+
+    def mount_screws(self) -> tuple[Part, ...]:
+        """Under a frame above the lowest layer, each mounting screw in its standoff tube
+        down to the base at z = 0 (``mount-<frame>-<k>``: a cylinder of bar_width, kind
+        "hardware", component the frame), for the 3D check, when every hole of the frame
+        keeps its tube MOUNT_MARGIN from what lies under it: the moving parts over the
+        cycle, the fixed ones at x̄. A frame that cannot be mounted so gets none."""
+        lk, fab = self.linkage, self.linkage.fabrication
+        frames = [p for p in self.parts if p.kind == "frame" and p.profile is not None
+                  and p.z[0] > 1e-9 and any(h.kind == "mount" for h in p.profile.holes)]
+        if not frames:
+            return ()
+        moving = {p.component: p.profile for p in self.parts if p.component is not None
+                  and p.profile is not None and not lk.components[p.component].fixed}
+        under = Under(lk, self.layering, moving)
+        need = fab.bar_width / 2 + MOUNT_MARGIN
+        out = []
+        for p in frames:
+            holes = [h for h in p.profile.holes if h.kind == "mount"]
+            q = np.array([h.center for h in holes])
+            if np.any(under.clearance(p.component, q) < need - 1e-9):
+                continue
+            lower = [f for f in self.parts if f.kind == "frame" and f.profile is not None
+                     and f.layer < p.layer]
+            if any(np.any(polygon_distance(q[:, None, :], f.profile.points[None])
+                          - f.profile.radius < need - 1e-9) for f in lower):
+                continue  # (a tube through a frame under this one)
+            for k, h in enumerate(holes, 1):
+                name = f"mount-{p.name}-{k}"
+                x, y = h.center
+                out.append(Part(name=name, kind="hardware", component=p.component,
+                                joint=None, solid=_cylinder(x, y, 0.0, p.z[0],
+                                                            fab.bar_width / 2, name),
+                                layer=0, layers=(0, p.layer), z=(0.0, p.z[0]),
+                                material=PIN_MATERIAL, length=p.z[0],
+                                diameter=fab.bar_width,
+                                description=f"mounting screw of {p.name} in a Ø{fab.bar_width:g}"
+                                            f" x {p.z[0]:.1f} mm standoff tube"))
+        return tuple(out)
 
     def bodies(self) -> dict[str, tuple[Part, ...]]:
         """Print-in-place: the bodies to print, body name -> its parts: every flat part
@@ -391,18 +429,51 @@ def component_profiles(linkage: Linkage, layering: Layering | None = None) -> di
     on the layers below it (`_mount_points`); without it, of none."""
     pin_joints = set(linkage.pins)
     motor_of = {m.drives: m for m in linkage.motors}
-    below: dict[str, tuple[str, ...]] = {}
-    if layering is not None:
-        for c, comp in linkage.components.items():
-            if comp.fixed:
-                below[c] = tuple(d for d in linkage.components if layering.layer[d] <
-                                 layering.layer[c] and not linkage.components[d].fixed)
-    pos = None
-    if any(below.values()):  # the poses the mounting holes keep clear over (at most 360)
+    out = {c: _component_profile(linkage, c, pin_joints, motor_of.get(c))
+           for c, comp in linkage.components.items() if not comp.fixed}
+    under = None
+    if layering is not None and any(
+            layering.layer[d] < layering.layer[c] for c, comp in linkage.components.items()
+            if comp.fixed for d in out):
+        under = Under(linkage, layering, out)
+    for c, comp in linkage.components.items():
+        if comp.fixed:
+            out[c] = _component_profile(linkage, c, pin_joints, motor_of.get(c), under)
+    return {c: out[c] for c in linkage.components}
+
+
+class Under:
+    """What lies under the frames of a layered design, for their mounting holes: the
+    moving parts' real outlines over the cycle (at most MOUNT_POSES poses) and the fixed
+    parts' at x̄, each on its layer."""
+
+    def __init__(self, linkage: Linkage, layering: Layering, profiles: Mapping[str, Profile]):
+        self.linkage, self.layering, self.profiles = linkage, layering, profiles
         m = simulate(linkage, strict=False)
         pos = m.positions[::max(1, -(-m.samples // MOUNT_POSES))]
-    return {c: _component_profile(linkage, c, pin_joints, motor_of.get(c), below.get(c, ()),
-                                  pos) for c in linkage.components}
+        self.frames = component_frames(linkage, pos)  # (n, C, 2, 3)
+        self.index = {c: k for k, c in enumerate(linkage.components)}
+
+    def clearance(self, frame: str, q: np.ndarray) -> np.ndarray:
+        """The least distance from each point (M, 2) to the outline of any moving part on
+        a layer under `frame`, over the cycle (NaN poses left out), shape (M,); inf when
+        none lies under it."""
+        lf = self.layering.layer[frame]
+        q = np.asarray(q, float).reshape(-1, 2)
+        best = np.full(len(q), np.inf)
+        for c, prof in self.profiles.items():
+            if self.layering.layer[c] >= lf:
+                continue
+            T = self.frames[:, self.index[c]]  # (n, 2, 3)
+            P = np.einsum("nij,hj->nhi", T[..., :2], prof.points) + T[:, None, :, 2]
+            P = P[np.all(np.isfinite(P), axis=(1, 2))]
+            if not len(P):
+                continue
+            step = max(1, 200_000 // (len(P) * len(prof.points)))
+            for s in range(0, len(q), step):
+                d = polygon_distance(q[s:s + step, None, None, :], P[None])  # (m, n)
+                best[s:s + step] = np.minimum(best[s:s + step], d.min(axis=1) - prof.radius)
+        return best
 
 
 def _pin_spans(linkage: Linkage, layering: Layering, layer_of: Mapping[str, int]) -> dict:
@@ -426,7 +497,7 @@ def _pin_spans(linkage: Linkage, layering: Layering, layer_of: Mapping[str, int]
 
 
 def _component_profile(linkage: Linkage, name: str, pin_joints: set, motor,
-                       below: tuple[str, ...] = (), poses: np.ndarray | None = None) -> Profile:
+                       under: Under | None = None) -> Profile:
     """Outline and holes of one component in the design plane."""
     fab = linkage.fabrication
     comp = linkage.components[name]
@@ -447,7 +518,7 @@ def _component_profile(linkage: Linkage, name: str, pin_joints: set, motor,
             holes.append(Hole((float(p[0]), float(p[1])), fab.hole_diameter, "pin", j))
     outline_pts = pts
     if comp.fixed:
-        mounts = _mount_points(linkage, pts, below, poses)
+        mounts = _mount_points(linkage, pts, name, under)
         outline_pts = np.vstack([pts, mounts])
         holes += [Hole((float(m[0]), float(m[1])), fab.hole_diameter, "mount") for m in mounts]
     for t in linkage.tools:
@@ -508,28 +579,26 @@ MOUNT_POSES = 360  # poses of the cycle the mounting holes keep clear over
 MOUNT_GRID = 4000  # candidate points at most when a hole must move
 
 
-def _mount_points(linkage: Linkage, pts: np.ndarray, below: Sequence[str] = (),
-                  poses: np.ndarray | None = None) -> np.ndarray:
+def _mount_points(linkage: Linkage, pts: np.ndarray, frame: str = "",
+                  under: Under | None = None) -> np.ndarray:
     """Mounting-hole centres of a frame with joints `pts` (P, 2), shape (M, 2).
 
     A frame is screwed to the base under the stack with countersunk screws, flush with
-    its top face (a frame above other layers on standoff tubes of bar_width): a screw
-    reaches only the layers under its frame. So the frame's own places
-    (`_mount_candidates`) stay, except where one of the moving parts on the layers
-    `below` it comes within MOUNT_MARGIN of the tube over the design's cycle: that
-    place moves to the nearest free point of a grid (1 mm, coarser on a large frame)
-    that keeps bar_width from the joints and the other holes and grows the plate least
-    (within two bar widths of its hull). Where none is free the place stays (the screws and tubes are not solids of the
-    3D check: README says so)."""
+    its top face (a frame above other layers on standoff tubes of bar_width,
+    `PartSet.mount_screws`): a screw reaches only the layers under its frame. So the
+    frame's own places (`_mount_candidates`) stay, except where a moving part on a layer
+    under it (its real outline, `under`) comes within MOUNT_MARGIN of the tube over the
+    design's cycle: that place moves to the nearest free point of a grid (1 mm, coarser
+    on a large frame) that keeps bar_width from the joints and the other holes and grows
+    the plate least (within two bar widths of its hull). Where none is free the place
+    stays, and the frame gets no tubes in the 3D check (`PartSet.mount_screws`)."""
     fab = linkage.fabrication
     w = fab.bar_width
     cands = _mount_candidates(pts, fab)
-    moving = [c for c in below if not linkage.components[c].fixed]
-    if not moving or poses is None:
+    if under is None:
         return cands
-    pos = poses
     need = w / 2 + MOUNT_MARGIN  # the standoff tube under the frame
-    free = swept_clearance(linkage, cands, components=moving, positions=pos) >= need
+    free = under.clearance(frame, cands) >= need
     if free.all():
         return cands
     hull = convex_hull(pts)
@@ -540,7 +609,7 @@ def _mount_points(linkage: Linkage, pts: np.ndarray, below: Sequence[str] = (),
     out = polygon_distance(grid[:, None, :], hull[None])  # 0 inside the hull
     near = (out <= 2 * w) & (np.linalg.norm(grid[:, None] - pts[None], axis=-1).min(1) >= w)
     grid, out = grid[near], out[near]
-    ok = swept_clearance(linkage, grid, components=moving, positions=pos) >= need
+    ok = under.clearance(frame, grid) >= need
     grid, out = grid[ok], out[ok]
     keep = [c for c, f in zip(cands, free) if f]
     for c in (c for c, f in zip(cands, free) if not f):
