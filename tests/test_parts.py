@@ -374,6 +374,12 @@ def test_mounting_tubes_are_in_the_3d_check():
     assert sorted((round(b.center().X, 9), round(b.center().Y, 9)) for b in bb) == [
         (round(x, 9), round(y, 9)) for x, y in centres]
     assert rep.ok
+    for t in tubes:  # what to buy: the screw through the frame 10 mm into the base, a tube
+        (screw, n), (tube, m) = t.hardware
+        L = int(screw.split("x")[1].split()[0])
+        assert n == m == 1 and screw.startswith("M3x") and "countersunk" in screw
+        assert frame.z[1] + P.MOUNT_DEPTH <= L < frame.z[1] + P.MOUNT_DEPTH + 6
+        assert tube == f"standoff tube Ø8/Ø3.2 x {frame.z[0]:.1f} mm"
     jansen = linkfab.load(ROOT / "designs" / "jansen-leg.toml")
     lay = linkfab.assign_layers(jansen)
     assert not P.make_parts(jansen, lay).mount_screws()

@@ -220,6 +220,12 @@ class PartSet(Sequence[Part]):
             if any(np.any(polygon_distance(q[:, None, :], f.profile.points[None])
                           - f.profile.radius < need - 1e-9) for f in lower):
                 continue  # (a tube through a frame under this one)
+            m = max(2, round(fab.pin_diameter))  # the metric screw of the pins' size
+            need = p.z[1] + MOUNT_DEPTH
+            L = next((s for s in MOUNT_SCREW_LENGTHS if s >= need - 1e-9), math.ceil(need))
+            screw = f"M{m}x{L} countersunk screw DIN 965"
+            tube = (f"standoff tube Ø{fab.bar_width:g}/Ø{m + fab.clearance:g} x "
+                    f"{p.z[0]:.1f} mm")
             for k, h in enumerate(holes, 1):
                 name = f"mount-{p.name}-{k}"
                 x, y = h.center
@@ -229,8 +235,10 @@ class PartSet(Sequence[Part]):
                                 layer=0, layers=(0, p.layer), z=(0.0, p.z[0]),
                                 material=PIN_MATERIAL, length=p.z[0],
                                 diameter=fab.bar_width,
-                                description=f"mounting screw of {p.name} in a Ø{fab.bar_width:g}"
-                                            f" x {p.z[0]:.1f} mm standoff tube"))
+                                description=(f"mounting screw of {p.name} ({screw}, flush in "
+                                             f"its countersunk hole, {MOUNT_DEPTH:g} mm into "
+                                             f"the base) in a {tube}"),
+                                hardware=((screw, 1), (tube, 1))))
         return tuple(out)
 
     def bodies(self) -> dict[str, tuple[Part, ...]]:
@@ -577,6 +585,8 @@ MOUNT_MARGIN = 1.0
 """mm between a mounting screw and any outline that passes under its frame."""
 MOUNT_POSES = 360  # poses of the cycle the mounting holes keep clear over
 MOUNT_GRID = 4000  # candidate points at most when a hole must move
+MOUNT_DEPTH = 10.0  # mm a frame's mounting screw reaches into the base under the stack
+MOUNT_SCREW_LENGTHS = (6, 8, 10, 12, 16, 20, 25, 30, 35, 40, 45, 50, 60, 70, 80, 90, 100)
 
 
 def _mount_points(linkage: Linkage, pts: np.ndarray, frame: str = "",

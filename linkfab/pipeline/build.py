@@ -179,7 +179,8 @@ def _write_all(res: BuildResult, d: Path) -> dict:
                                   d / "print" / f"plate-{sh.index}.3mf",
                                   title=f"{lk.name}, plate {sh.index}")
             sheets_info.append(_sheet_info(sh, f"print/plate-{sh.index}.stl"))
-    (d / "bom.csv").write_text(export.bom_csv(ps), encoding="utf-8")
+    bom = list(ps) + list(ps.mount_screws())  # (the frames' mounting screws and tubes too)
+    (d / "bom.csv").write_text(export.bom_csv(bom), encoding="utf-8")
     rep = report_dict(res.verified, part_files, sheets_info)
     if pip:
         rep["print_in_place"] = print_in_place.clearances(ps, res.interference)
