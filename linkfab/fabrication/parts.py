@@ -22,6 +22,7 @@ import math
 import re
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -158,6 +159,13 @@ class PartSet(Sequence[Part]):
         return tuple(p for p in self.parts if p.kind == "spacer")
 
     def fasteners(self) -> tuple[Part, ...]:
+        """The hardware solids of the 3D check (`_fasteners`), made once per PartSet: the
+        check, the assembly, the report and the preview use the same solids (and so the
+        same meshes)."""
+        return self._fasteners
+
+    @cached_property
+    def _fasteners(self) -> tuple[Part, ...]:
         """The hardware at every pin (not motor shafts) as solids, for the 3D check: the
         two ends of each pin's own fastener kind (`hardware.End`): above the pin its head
         (``head-<joint>``: a bolt head on its washer, a Chicago screw's head, a clip, a
@@ -195,6 +203,11 @@ class PartSet(Sequence[Part]):
         return tuple(out) + self.mount_screws() + self._tools(out)
 
     def mount_screws(self) -> tuple[Part, ...]:
+        """The frames' mounting screws in their tubes (`_mount_screws`), made once."""
+        return self._mount_screws
+
+    @cached_property
+    def _mount_screws(self) -> tuple[Part, ...]:
         """Under a frame above the lowest layer, each mounting screw in its standoff tube
         down to the base at z = 0 (``mount-<frame>-<k>``: a cylinder of bar_width, kind
         "hardware", component the frame), for the 3D check, when every hole of the frame

@@ -715,13 +715,13 @@ def motor_box(drive: Drive, axis: tuple[float, float]) -> np.ndarray | None:
 
 
 def swept_clearance(lk: Linkage, points: np.ndarray, samples: int = 60,
-                    components=None, positions: np.ndarray | None = None) -> np.ndarray:
+                    components=None) -> np.ndarray:
     """The least distance from each point (P, 2) to the outline of any moving component
-    (or of `components`) over `samples` poses of the cycle (or the poses `positions`,
-    (n, J, 2)): a map for placing standoffs and mounting holes (the layering then proves
-    standoffs over the continuous motion), shape (P,); NaN poses are left out."""
+    (or of `components`) over `samples` poses of the cycle: a coarse map for placing
+    standoffs (the layering then proves the chosen ones over the continuous motion),
+    shape (P,)."""
 
-    pos = simulate(lk, samples=samples).positions if positions is None else positions
+    pos = simulate(lk, samples=samples).positions  # (n, J, 2)
     r = geo.footprint_radius(lk)
     q = np.asarray(points, float)
     best = np.full(len(q), np.inf)
@@ -729,9 +729,6 @@ def swept_clearance(lk: Linkage, points: np.ndarray, samples: int = 60,
     for c in names:
         h = geo.hull_joints(lk, c)
         V = pos[:, h]  # (n, H, 2)
-        V = V[np.all(np.isfinite(V), axis=(1, 2))]
-        if not len(V):
-            continue
         lo, hi = V.min(axis=(0, 1)), V.max(axis=(0, 1))
         near = np.all((q >= lo - 30.0) & (q <= hi + 30.0), axis=1)  # farther: >= 30 mm
         d = np.full(len(q), 30.0)
